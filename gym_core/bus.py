@@ -1,0 +1,54 @@
+"""Zenoh session factory: one place that knows the configuration keys.
+
+Open sessions with `with open_session(...) as session:`: Zenoh's callback threads outlive
+their handles, and an unclosed session hangs the process at exit (DESIGN.md §6).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from typing import Literal
+
+import zenoh
+
+from .config import BusConfig
+from .errors import TransportError
+
+__all__ = ["open_session", "zenoh_config"]
+
+Mode = Literal["router", "peer", "client"]
+
+
+def zenoh_config(bus: BusConfig, *, mode: Mode) -> zenoh.Config:
+    """Translate the clinic's bus section into a Zenoh configuration for one process."""
+    conf = zenoh.Config()
+    conf.insert_json5("mode", json.dumps(mode))
+    conf.insert_json5("scouting/multicast/enabled", json.dumps(bus.multicast_scouting))
+    conf.insert_json5("transport/link/tx/lease", json.dumps(bus.lease_ms))
+    if mode == "router":
+        conf.insert_json5("listen/endpoints", json.dumps(list(bus.router_listen)))
+        # A router started by us serves only its listeners; it must not dial anyone.
+        conf.insert_json5("connect/endpoints", "[]")
+    else:
+        conf.insert_json5("connect/endpoints", json.dumps(list(bus.connect)))
+        conf.insert_json5("listen/endpoints", "[]")
+    return conf
+
+
+def open_session(bus: BusConfig, *, mode: Mode = "client", wait_s: float = 0.0) -> zenoh.Session:
+    """Open a session on the clinic bus, retrying for up to `wait_s` while the router starts.
+
+    Raises `TransportError` saying where it tried.
+    """
+    deadline = time.monotonic() + wait_s
+    while True:
+        try:
+            return zenoh.open(zenoh_config(bus, mode=mode))
+        except zenoh.ZError as err:
+            if time.monotonic() >= deadline:
+                where = list(bus.router_listen if mode == "router" else bus.connect)
+                raise TransportError(
+                    f"cannot open a Zenoh {mode} session on {where}: {err}"
+                ) from None
+            time.sleep(0.05)

@@ -1,0 +1,328 @@
+"""`rehab-gym`: the coordinator's command line.
+
+The CLI only parses arguments and calls typed functions. It is also the composition root:
+it is the one place that reaches into `devices/` and `scheduler/`, and it imports them inside
+the commands that need them, so `--help` stays fast (MuJoCo is slow to import).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from .config import load_config
+from .errors import GymError
+from .tables import trial_table
+
+__all__ = ["app", "main"]
+
+app = typer.Typer(
+    name="rehab-gym",
+    help="A distributed, multi-device gym for robot-aided arm rehabilitation after stroke.",
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    add_completion=False,
+)
+router_app = typer.Typer(help="The clinic's Zenoh router.", no_args_is_help=True)
+history_app = typer.Typer(
+    help="Patient histories: the service, and what it holds.", no_args_is_help=True
+)
+scheduler_app = typer.Typer(help="The clinic scheduler process.", no_args_is_help=True)
+station_app = typer.Typer(help="Robot station processes.", no_args_is_help=True)
+patients_app = typer.Typer(help="Register and look up patients.", no_args_is_help=True)
+session_app = typer.Typer(help="Run patient sessions on a running clinic.", no_args_is_help=True)
+experiment_app = typer.Typer(
+    help="Paper reproductions (fast simulated time).", no_args_is_help=True
+)
+for _sub, _name in [
+    (router_app, "router"),
+    (history_app, "history"),
+    (scheduler_app, "scheduler"),
+    (station_app, "station"),
+    (patients_app, "patients"),
+    (session_app, "session"),
+    (experiment_app, "experiment"),
+]:
+    app.add_typer(_sub, name=_name)
+
+console = Console()
+err_console = Console(stderr=True)
+
+ConfigOpt = Annotated[
+    Path,
+    typer.Option(
+        "--config",
+        "-c",
+        envvar="REHAB_GYM_CONFIG",
+        help="Clinic file (TOML). Default: ./clinic.toml or $REHAB_GYM_CONFIG.",
+    ),
+]
+JsonOpt = Annotated[bool, typer.Option("--json", help="Print JSON instead of a table.")]
+
+
+# -- long-running processes -------------------------------------------------------------------
+
+
+@app.command()
+def up(config: Annotated[Path, typer.Argument(help="Clinic file (TOML).")]) -> None:
+    """Start a whole clinic (router, history, scheduler, stations) and keep it running."""
+    from .processes import stop_on_signals
+
+    stop = stop_on_signals()
+    with running_clinic(config, on_note=console.print) as (clinic, _client, supervisor):
+        console.print(f"logs in {clinic.data_dir / 'logs'}; Ctrl-C stops the clinic")
+        while not stop.wait(1.0):
+            for note in supervisor.check():
+                err_console.print(f"[yellow]{note}[/]")
+    console.print("clinic stopped")
+
+
+@router_app.command("run")
+def router_run(config: ConfigOpt = Path("clinic.toml")) -> None:
+    """Be the clinic's Zenoh router (listens on bus.router_listen)."""
+    from .processes import configure_logging, run_router
+
+    configure_logging("router")
+    run_router(load_config(config))
+
+
+@history_app.command("serve")
+def history_serve(config: ConfigOpt = Path("clinic.toml")) -> None:
+    """Serve the patient histories over the bus (stores trials, answers queries)."""
+    from .processes import configure_logging, run_history_service
+
+    configure_logging("history")
+    run_history_service(load_config(config))
+
+
+@scheduler_app.command("run")
+def scheduler_run(config: ConfigOpt = Path("clinic.toml")) -> None:
+    """Be the clinic's scheduler (takes session requests, drives the stations)."""
+    from scheduler.service import run_scheduler
+
+    from .processes import configure_logging
+
+    configure_logging("scheduler")
+    run_scheduler(load_config(config))
+
+
+@station_app.command("run")
+def station_run(
+    station_id: Annotated[str, typer.Argument(help="Station id from the clinic file.")],
+    config: ConfigOpt = Path("clinic.toml"),
+) -> None:
+    """Be one robot station (run this on the station's own computer in a real clinic)."""
+    from devices.registry import run_station
+
+    from .processes import configure_logging
+
+    configure_logging(f"station-{station_id}")
+    run_station(load_config(config), station_id)
+
+
+# -- patients and histories -------------------------------------------------------------------
+
+
+@patients_app.command("add")
+def patients_add(
+    patient_id: Annotated[str, typer.Argument(help="Patient id (letters, digits, - _ .).")],
+    name: Annotated[str, typer.Option(help="Display name.")] = "",
+    fugl_meyer: Annotated[
+        int | None, typer.Option(help="Upper-limb Fugl-Meyer score, 0-66.")
+    ] = None,
+    impairment_a: Annotated[
+        float, typer.Option(help="Simulated arm: amplitude a of eq. 12, seed 004 (0 = healthy).")
+    ] = 0.0,
+    impairment_b: Annotated[
+        float, typer.Option(help="Simulated arm: period b of eq. 12, seed 004, in rad.")
+    ] = 1.0,
+    config: ConfigOpt = Path("clinic.toml"),
+) -> None:
+    """Register a patient (or update their record)."""
+    from protocols import PatientRecord
+
+    from .history import HistoryStore
+
+    record = _validated(
+        PatientRecord,
+        patient_id=patient_id,
+        name=name,
+        fugl_meyer=fugl_meyer,
+        simulation={"impairment_a": impairment_a, "impairment_b": impairment_b},
+    )
+    with HistoryStore(load_config(config).history_path) as store:
+        store.put_patient(record)
+    console.print(f"patient {patient_id} registered")
+
+
+@patients_app.command("list")
+def patients_list(config: ConfigOpt = Path("clinic.toml"), as_json: JsonOpt = False) -> None:
+    """List the registered patients."""
+    from .history import HistoryStore
+
+    with HistoryStore(load_config(config).history_path) as store:
+        patients = store.patients()
+    if as_json:
+        print(json.dumps([p.model_dump() for p in patients], indent=2))
+        return
+    table = Table("patient", "name", "Fugl-Meyer", "simulated arm")
+    for p in patients:
+        table.add_row(p.patient_id, p.name, str(p.fugl_meyer or "-"), json.dumps(p.simulation))
+    console.print(table)
+
+
+@patients_app.command("show")
+def patients_show(
+    patient_id: str, config: ConfigOpt = Path("clinic.toml"), as_json: JsonOpt = False
+) -> None:
+    """Show one patient's record and their trial count."""
+    from .history import HistoryStore
+
+    with HistoryStore(load_config(config).history_path) as store:
+        history = store.history(patient_id)
+    if history.patient is None:
+        raise GymError(f"no patient {patient_id!r}; `rehab-gym patients list` shows who there is")
+    if as_json:
+        print(history.patient.model_dump_json(indent=2))
+        return
+    console.print(history.patient.model_dump())
+    console.print(
+        f"{len(history.trials)} trial(s); learned state for {sorted(history.learned_state)}"
+    )
+
+
+@history_app.command("show")
+def history_show(
+    patient_id: str,
+    config: ConfigOpt = Path("clinic.toml"),
+    session: Annotated[str | None, typer.Option(help="Only this session.")] = None,
+    as_json: JsonOpt = False,
+) -> None:
+    """Ask the running clinic's history service for a patient's history."""
+    from .bus import open_session
+    from .client import ClinicClient
+
+    clinic = load_config(config)
+    with open_session(clinic.bus) as zsession:
+        history = ClinicClient(zsession, clinic.name).history(patient_id, session_id=session)
+    if as_json:
+        print(history.model_dump_json(indent=2))
+        return
+    if history.patient is None:
+        raise GymError(f"no patient {patient_id!r} in the history of clinic {clinic.name!r}")
+    console.print(trial_table(history.trials, title=f"history of {patient_id}"))
+
+
+# -- sessions, demo, experiments --------------------------------------------------------------
+
+
+@session_app.command("run")
+def session_run(
+    plan: Annotated[Path, typer.Argument(help="Session plan file (TOML).")],
+    config: ConfigOpt = Path("clinic.toml"),
+    as_json: JsonOpt = False,
+) -> None:
+    """Run a session plan on the running clinic and wait for it to finish."""
+    from .bus import open_session
+    from .client import ClinicClient
+    from .clinic import run_session
+    from .plans import load_plan
+
+    session_plan = load_plan(plan)
+    clinic = load_config(config)
+    with open_session(clinic.bus) as zsession:
+        outcome = run_session(
+            ClinicClient(zsession, clinic.name),
+            session_plan,
+            on_trial=lambda r: err_console.print(f"trial {r.trial_id}: {r.status}"),
+        )
+    if as_json:
+        print(json.dumps([t.model_dump() for t in outcome.trials], indent=2))
+    else:
+        console.print(trial_table(outcome.trials, title=f"session {session_plan.session_id}"))
+
+
+@app.command()
+def demo(
+    trials: Annotated[int, typer.Option(min=1, max=100, help="Trials in the session.")] = 6,
+    trial_duration: Annotated[
+        float, typer.Option(min=5.0, max=600.0, help="Simulated seconds per trial.")
+    ] = 60.0,
+    data_dir: Annotated[Path, typer.Option(help="Where the demo clinic keeps its data.")] = Path(
+        "rehab-gym-demo"
+    ),
+    as_json: JsonOpt = False,
+) -> None:
+    """Start a simulated clinic and run a Theradrive session for a simulated stroke patient."""
+    from .demo import run_demo
+
+    summary = run_demo(
+        data_dir,
+        trials=trials,
+        trial_duration_s=trial_duration,
+        console=err_console if as_json else console,
+    )
+    if as_json:
+        print(json.dumps(summary, indent=2))
+
+
+@experiment_app.command("theradrive")
+def experiment_theradrive(
+    out: Annotated[Path, typer.Option(help="Folder for report.json and the plots.")],
+    seed: Annotated[int, typer.Option(min=0, help="Random seed (trajectory phases).")] = 0,
+) -> None:
+    """Reproduce seed 004's simulation study (Haptic Theradrive, §4.1)."""
+    from devices.theradrive.experiment import run_theradrive_experiment
+
+    from .progress import progress_reporter
+
+    with progress_reporter(err_console) as report:
+        result = run_theradrive_experiment(out, seed=seed, progress=report)
+    table = Table(
+        "metric", "value", "paper", title=f"seed 004 reproduction ({out / 'report.json'})"
+    )
+    for name, metric in result["metrics"].items():
+        table.add_row(name, _fmt(metric["value"]), _fmt(metric["paper"]))
+    console.print(table)
+
+
+def _fmt(value: object) -> str:
+    if isinstance(value, float):
+        return f"{value:.3f}"
+    if isinstance(value, list):
+        return "[" + ", ".join(_fmt(v) for v in value) + "]"
+    return str(value)
+
+
+def _validated(model, **fields):  # type: ignore[no-untyped-def]
+    from pydantic import ValidationError
+
+    from .config import format_validation_error
+
+    try:
+        return model(**fields)
+    except ValidationError as err:
+        raise GymError(format_validation_error(err, "argument")) from None
+
+
+def main() -> None:
+    """Console-script entry point: one clear line and exit code 2 for any expected error."""
+    try:
+        app()
+    except GymError as err:
+        err_console.print(f"[red]error:[/] {err}")
+        sys.exit(2)
+    except KeyboardInterrupt:
+        sys.exit(130)
+
+
+if __name__ == "__main__":
+    os.environ.setdefault("PYTHONUNBUFFERED", "1")
+    main()

@@ -1,0 +1,143 @@
+"""What a coordinator's tools ask of a running clinic, over Zenoh.
+
+Used by the CLI and by the integration tests: liveliness, histories, session requests and
+following a session's progress.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+
+import zenoh
+
+from protocols import (
+    ClinicKeys,
+    HistoryQuery,
+    PatientHistory,
+    SessionEvent,
+    SessionPlan,
+    SessionReply,
+    SessionRequest,
+    TrialResult,
+    decode,
+    encode,
+)
+
+from .errors import ProtocolError, TransportError
+
+__all__ = ["ClinicClient", "SessionFollower"]
+
+_QUERY_TIMEOUT_S = 5.0
+
+
+class ClinicClient:
+    """A coordinator's view of one clinic through an open Zenoh session."""
+
+    def __init__(self, session: zenoh.Session, clinic: str) -> None:
+        self._session = session
+        self.keys = ClinicKeys(clinic)
+
+    def alive(self) -> set[str]:
+        """`role/id` of every process whose liveliness token is up."""
+        replies = self._session.liveliness().get(self.keys.alive("*", "*"), timeout=2.0)
+        found = set()
+        for reply in replies:
+            if reply.ok is not None:
+                key = str(reply.ok.key_expr)
+                found.add(f"{ClinicKeys.chunk(key, -2)}/{ClinicKeys.last_chunk(key)}")
+        return found
+
+    def wait_until_alive(self, expected: set[str], timeout_s: float) -> None:
+        """Block until every `role/id` in `expected` is alive, or `TransportError`."""
+        deadline = time.monotonic() + timeout_s
+        while not expected <= (seen := self.alive()):
+            if time.monotonic() > deadline:
+                missing = sorted(expected - seen)
+                raise TransportError(
+                    f"not up after {timeout_s:.0f} s: {missing} (alive: {sorted(seen)})"
+                )
+            time.sleep(0.1)
+
+    def history(self, patient_id: str, *, session_id: str | None = None) -> PatientHistory:
+        """Ask the history service for one patient's history."""
+        key = self.keys.patient(patient_id, "history")
+        payload = encode(HistoryQuery(patient_id=patient_id, session_id=session_id))
+        for reply in self._session.get(key, payload=payload, timeout=_QUERY_TIMEOUT_S):
+            if reply.ok is not None:
+                return decode(reply.ok.payload.to_bytes(), PatientHistory)
+            raise ProtocolError(f"history service refused: {reply.err.payload.to_string()}")
+        raise TransportError("the history service did not answer (is the clinic running?)")
+
+    def submit(self, plan: SessionPlan) -> SessionReply:
+        """Hand a session plan to the scheduler."""
+        payload = encode(SessionRequest(plan=plan))
+        for reply in self._session.get(
+            self.keys.sessions, payload=payload, timeout=_QUERY_TIMEOUT_S
+        ):
+            if reply.ok is not None:
+                return decode(reply.ok.payload.to_bytes(), SessionReply)
+        raise TransportError("the scheduler did not answer (is the clinic running?)")
+
+    def follow(
+        self,
+        session_id: str,
+        *,
+        on_trial: Callable[[TrialResult], None],
+        on_event: Callable[[SessionEvent], None],
+    ) -> SessionFollower:
+        """Subscribe to one session's trials and events (call before submitting it)."""
+        return SessionFollower(self._session, self.keys, session_id, on_trial, on_event)
+
+
+class SessionFollower:
+    """Forwards one session's trial results and events until closed; knows when it ended."""
+
+    def __init__(
+        self,
+        session: zenoh.Session,
+        keys: ClinicKeys,
+        session_id: str,
+        on_trial: Callable[[TrialResult], None],
+        on_event: Callable[[SessionEvent], None],
+    ) -> None:
+        self._session_id = session_id
+        self._on_trial = on_trial
+        self._on_event = on_event
+        self._final: SessionEvent | None = None
+        self._ended = threading.Event()
+        self._handles = [
+            session.declare_subscriber(keys.station("*", "trial"), self._trial),
+            session.declare_subscriber(keys.session_events, self._event),
+        ]
+
+    def _trial(self, sample: zenoh.Sample) -> None:
+        try:
+            result = decode(sample.payload.to_bytes(), TrialResult)
+        except ProtocolError:
+            return
+        if result.session_id == self._session_id:
+            self._on_trial(result)
+
+    def _event(self, sample: zenoh.Sample) -> None:
+        try:
+            event = decode(sample.payload.to_bytes(), SessionEvent)
+        except ProtocolError:
+            return
+        if event.session_id != self._session_id:
+            return
+        self._on_event(event)
+        if event.event in ("completed", "abandoned"):
+            self._final = event
+            self._ended.set()
+
+    def wait(self, timeout_s: float) -> SessionEvent | None:
+        """The final event ("completed" or "abandoned"), or None if not yet after `timeout_s`."""
+        self._ended.wait(timeout_s)
+        return self._final
+
+    def close(self) -> None:
+        """Stop following."""
+        for handle in self._handles:
+            handle.undeclare()

@@ -1,0 +1,118 @@
+"""Running a clinic from the coordinator's seat: start it, register patients, run sessions.
+
+These are the typed functions behind `rehab-gym up`, `rehab-gym demo` and
+`rehab-gym session run`; the CLI only parses arguments and prints.
+"""
+
+from __future__ import annotations
+
+import socket
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+from protocols import PatientHistory, SessionEvent, SessionPlan, TrialResult
+
+from .bus import open_session
+from .client import ClinicClient
+from .config import ClinicConfig, load_config
+from .errors import ConfigError, GymError, TransportError
+from .supervisor import Supervisor, clinic_processes
+
+__all__ = ["SessionOutcome", "free_port", "run_session", "running_clinic", "write_clinic_file"]
+
+_STARTUP_S = 60.0
+
+
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that nothing listens on right now."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+def write_clinic_file(
+    folder: Path, *, name: str, stations: list[tuple[str, str]], port: int | None = None
+) -> Path:
+    """Write a loopback-only clinic file for `stations` [(id, device kind)] into `folder`."""
+    folder.mkdir(parents=True, exist_ok=True)
+    endpoint = f"tcp/127.0.0.1:{port or free_port()}"
+    lines = [
+        f'name = "{name}"',
+        'data_dir = "data"',
+        "",
+        "[bus]",
+        f'router_listen = ["{endpoint}"]',
+        f'connect = ["{endpoint}"]',
+        "",
+    ]
+    for station_id, device in stations:
+        lines += [
+            "[[stations]]",
+            f'id = "{station_id}"',
+            f'device = "{device}"',
+            'clock = "fast"',
+            "",
+        ]
+    path = folder / "clinic.toml"
+    path.write_text("\n".join(lines))
+    return path
+
+
+@contextmanager
+def running_clinic(
+    config_path: Path, *, on_note: Callable[[str], None] = lambda _note: None
+) -> Iterator[tuple[ClinicConfig, ClinicClient, Supervisor]]:
+    """Start every process of the clinic file, wait until all are up, stop them on exit."""
+    clinic = load_config(config_path)
+    if not clinic.stations:
+        raise ConfigError(f"{config_path}: stations: a clinic needs at least one station")
+    specs = clinic_processes(
+        config_path.resolve(),
+        [s.id for s in clinic.stations],
+        router=bool(clinic.bus.router_listen),
+    )
+    supervisor = Supervisor(specs, clinic.data_dir / "logs")
+    with supervisor, open_session(clinic.bus, wait_s=_STARTUP_S) as session:
+        client = ClinicClient(session, clinic.name)
+        expected = {"history/main", "scheduler/main"} | {f"station/{s.id}" for s in clinic.stations}
+        try:
+            client.wait_until_alive(expected, _STARTUP_S)
+        except TransportError as err:
+            raise TransportError(f"{err}; see the logs in {clinic.data_dir / 'logs'}") from None
+        on_note(f"clinic {clinic.name!r} is up: {', '.join(sorted(expected))}")
+        yield clinic, client, supervisor
+
+
+class SessionOutcome:
+    """What a finished (or abandoned) session left in the history."""
+
+    def __init__(self, final: SessionEvent | None, history: PatientHistory, session_id: str):
+        self.final = final
+        self.history = history
+        self.trials = [t for t in history.trials if t.session_id == session_id]
+
+
+def run_session(
+    client: ClinicClient,
+    plan: SessionPlan,
+    *,
+    supervisor: Supervisor | None = None,
+    on_trial: Callable[[TrialResult], None] = lambda _r: None,
+    on_event: Callable[[SessionEvent], None] = lambda _e: None,
+    timeout_s: float = 3600.0,
+) -> SessionOutcome:
+    """Submit `plan` and wait for its end, restarting crashed clinic processes meanwhile."""
+    follower = client.follow(plan.session_id, on_trial=on_trial, on_event=on_event)
+    try:
+        reply = client.submit(plan)
+        if not reply.accepted:
+            raise GymError(f"the scheduler refused session {plan.session_id}: {reply.reason}")
+        deadline = time.monotonic() + timeout_s
+        while (final := follower.wait(0.5)) is None and time.monotonic() < deadline:
+            if supervisor is not None:
+                supervisor.check()
+    finally:
+        follower.close()
+    return SessionOutcome(final, client.history(plan.patient_id), plan.session_id)

@@ -1,0 +1,400 @@
+"""The station runtime: one device, one control loop, one Zenoh session.
+
+The loop ticks the driver's `TrialProgram` at the control rate under the configured clock,
+writes every 1 kHz row into the trial's raw record, publishes batched telemetry frames, and
+files each finished trial in the durable outbox before publishing it. Zenoh callbacks never
+touch the device: they only set flags and queue commands that the loop reads between ticks,
+so a malformed or hostile message can at worst be rejected and counted.
+
+Safe state (DESIGN.md §4) is entered on a `SafetyError` from the program, on e-stop, on an
+abort command, on shutdown, and when the scheduler's liveliness token has been gone for
+`scheduler_timeout_s` during a trial.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from pathlib import Path
+
+import numpy as np
+import zenoh
+
+from devices.base import StationDriver, TrialOutcome, TrialProgram
+from protocols import (
+    AbortTrial,
+    ClinicKeys,
+    CommandReply,
+    EStop,
+    RejectionCounter,
+    SafetyEvent,
+    StartTrial,
+    StationStatus,
+    TelemetryHeader,
+    TrialAck,
+    TrialResult,
+    decode,
+    decode_one_of,
+    encode,
+    encode_telemetry,
+)
+
+from .clocks import make_clock
+from .config import ClinicConfig, StationConfig
+from .errors import GymError, ProtocolError, SafetyError
+from .outbox import Outbox
+
+__all__ = ["StationRuntime", "utc_now"]
+
+log = logging.getLogger(__name__)
+
+_RESEND_PERIOD_S = 1.0
+_STATUS_PERIOD_S = 0.25
+
+
+def utc_now() -> str:
+    """Wall-clock time stamp, ISO 8601 in UTC with microseconds (sortable as text)."""
+    return datetime.now(UTC).isoformat(timespec="microseconds")
+
+
+@dataclass
+class _Flags:
+    """What callbacks tell the loop; each field is written under `StationRuntime._lock`."""
+
+    estop_engaged: bool = False
+    abort_reason: str = ""
+    stopping: bool = False
+    schedulers_alive: int = 0
+    scheduler_lost_at: float | None = None
+
+
+class StationRuntime:
+    """Runs one station process until `stop()` (or SIGTERM via the caller)."""
+
+    def __init__(
+        self,
+        clinic: ClinicConfig,
+        station: StationConfig,
+        driver: StationDriver,
+        session: zenoh.Session,
+    ) -> None:
+        self._clinic = clinic
+        self._station = station
+        self._driver = driver
+        self._session = session
+        self._keys = ClinicKeys(clinic.name)
+        self._period_s = driver.device.control_period_s
+        ticks_per_frame = 1.0 / (station.telemetry_hz * self._period_s)
+        if ticks_per_frame < 1 or not math.isclose(ticks_per_frame, round(ticks_per_frame)):
+            raise ValueError(
+                f"telemetry_hz {station.telemetry_hz} must divide the control rate "
+                f"{1 / self._period_s:g} Hz into whole ticks per frame, got {ticks_per_frame:g}"
+            )
+        self._ticks_per_frame = round(ticks_per_frame)
+        station_dir = clinic.data_dir / "stations" / station.id
+        self._raw_dir = station_dir / "raw"
+        self._raw_dir.mkdir(parents=True, exist_ok=True)
+        self._outbox = Outbox(station_dir / "outbox.sqlite")
+        self.rejections = RejectionCounter()
+        self._lock = threading.Lock()
+        self._flags = _Flags()
+        self._commands: list[StartTrial] = []
+        self._current: StartTrial | None = None
+        self._state = "idle"
+        self._overruns = 0
+        self._last_status_s = 0.0
+        self._last_resend_s = 0.0
+        self._declare()
+
+    # -- bus wiring -------------------------------------------------------------------------
+
+    def _declare(self) -> None:
+        keys, sid = self._keys, self._station.id
+        s = self._session
+        self._pub_status = s.declare_publisher(keys.station(sid, "status"))
+        self._pub_telemetry = s.declare_publisher(
+            keys.station(sid, "telemetry"), congestion_control=zenoh.CongestionControl.DROP
+        )
+        self._pub_trial = s.declare_publisher(keys.station(sid, "trial"))
+        self._pub_event = s.declare_publisher(keys.station(sid, "event"))
+        self._handles = [
+            s.declare_queryable(keys.station(sid, "cmd"), self._on_command),
+            s.declare_subscriber(keys.station(sid, "ack"), self._on_ack),
+            s.declare_subscriber(keys.estop, self._on_estop),
+            s.liveliness().declare_subscriber(
+                keys.alive("scheduler", "*"), self._on_scheduler_liveliness, history=True
+            ),
+            s.liveliness().declare_token(keys.alive("station", sid)),
+        ]
+
+    def _reject(self, topic: str, err: Exception) -> None:
+        self.rejections.reject(topic, err)
+        log.warning("rejected %s message: %s", topic, err)
+
+    def _on_command(self, query: zenoh.Query) -> None:
+        try:
+            if query.payload is None:
+                raise ProtocolError("command query has no payload")
+            command = decode_one_of(query.payload.to_bytes(), (StartTrial, AbortTrial))
+        except ProtocolError as err:
+            self._reject("cmd", err)
+            query.reply(query.key_expr, encode(CommandReply(accepted=False, reason=str(err))))
+            return
+        reply = self._take(command)
+        query.reply(query.key_expr, encode(reply))
+
+    def _take(self, command: StartTrial | AbortTrial) -> CommandReply:
+        with self._lock:
+            if isinstance(command, AbortTrial):
+                running = self._current is not None and self._current.trial_id == command.trial_id
+                if running:
+                    self._flags.abort_reason = f"aborted by scheduler: {command.reason}"
+                return CommandReply(accepted=running, reason="" if running else "not running")
+            if self._flags.estop_engaged:
+                return CommandReply(accepted=False, reason="e-stop engaged")
+            if self._current is not None and self._current.trial_id == command.trial_id:
+                return CommandReply(accepted=True, reason="already running")
+            if self._current is not None or self._commands:
+                return CommandReply(accepted=False, reason="busy")
+            if command.task not in self._driver.tasks():
+                return CommandReply(
+                    accepted=False,
+                    reason=f"task {command.task!r} not offered; tasks: {self._driver.tasks()}",
+                )
+            self._commands.append(command)
+            return CommandReply(accepted=True)
+
+    def _on_ack(self, sample: zenoh.Sample) -> None:
+        try:
+            ack = decode(sample.payload.to_bytes(), TrialAck)
+        except ProtocolError as err:
+            self._reject("ack", err)
+            return
+        self._outbox.acknowledge(ack.trial_id)
+
+    def _on_estop(self, sample: zenoh.Sample) -> None:
+        try:
+            estop = decode(sample.payload.to_bytes(), EStop)
+        except ProtocolError as err:
+            self._reject("estop", err)
+            return
+        with self._lock:
+            self._flags.estop_engaged = estop.engaged
+        log.warning("e-stop %s by %s", "engaged" if estop.engaged else "released", estop.source)
+
+    def _on_scheduler_liveliness(self, sample: zenoh.Sample) -> None:
+        with self._lock:
+            flags = self._flags
+            if sample.kind == zenoh.SampleKind.PUT:
+                flags.schedulers_alive += 1
+                flags.scheduler_lost_at = None
+            else:
+                flags.schedulers_alive = max(0, flags.schedulers_alive - 1)
+                if flags.schedulers_alive == 0:
+                    flags.scheduler_lost_at = time.monotonic()
+
+    # -- loop -------------------------------------------------------------------------------
+
+    def stop(self) -> None:
+        """Ask the loop to finish: a running trial is aborted into the safe state."""
+        with self._lock:
+            self._flags.stopping = True
+
+    def run(self) -> None:
+        """Serve commands until `stop()`; resend unacknowledged results meanwhile."""
+        self._driver.device.enter_safe_state()
+        try:
+            while True:
+                with self._lock:
+                    if self._flags.stopping:
+                        break
+                    command = self._commands.pop(0) if self._commands else None
+                    self._state = "estop" if self._flags.estop_engaged else "idle"
+                if command is not None:
+                    self._run_trial(command)
+                self._housekeeping(force_status=command is not None)
+                time.sleep(0.005)
+        finally:
+            self._driver.device.enter_safe_state()
+            self._publish_status()
+            self._outbox.close()
+
+    def _housekeeping(self, *, force_status: bool = False) -> None:
+        now = time.monotonic()
+        if force_status or now - self._last_status_s >= _STATUS_PERIOD_S:
+            self._publish_status()
+        if now - self._last_resend_s >= _RESEND_PERIOD_S:
+            self._last_resend_s = now
+            for _trial_id, payload in self._outbox.pending():
+                self._pub_trial.put(payload)
+
+    def _publish_status(self) -> None:
+        self._last_status_s = time.monotonic()
+        current = self._current
+        status = StationStatus(
+            station_id=self._station.id,
+            device_kind=self._driver.device_kind,
+            state=self._state,  # type: ignore[arg-type]
+            tasks=self._driver.tasks(),
+            patient_id=current.patient_id if current else None,
+            trial_id=current.trial_id if current else None,
+            task=current.task if current else None,
+            difficulty=current.difficulty if current else None,
+            device_time_s=self._driver.device.time_s,
+            loop_overruns=self._overruns,
+            rejected_messages=self.rejections.total,
+            pending_results=len(self._outbox),
+        )
+        self._pub_status.put(encode(status))
+
+    def _stop_reason(self) -> str:
+        """Why the running trial must stop now, or "" to go on (read between ticks)."""
+        with self._lock:
+            flags = self._flags
+            if flags.stopping:
+                return "station_shutdown"
+            if flags.estop_engaged:
+                return "estop"
+            if flags.abort_reason:
+                return flags.abort_reason
+            lost = flags.scheduler_lost_at
+            if lost is not None and time.monotonic() - lost > self._station.scheduler_timeout_s:
+                return "scheduler_link_lost"
+        return ""
+
+    def _run_trial(self, command: StartTrial) -> None:
+        started_at = utc_now()
+        with self._lock:
+            self._current = command
+            self._flags.abort_reason = ""
+            self._state = "running"
+        self._publish_status()
+        abort_reason = ""
+        try:
+            program = self._driver.start_trial(
+                task=command.task,
+                mode=command.mode,
+                difficulty=command.difficulty,
+                duration_s=command.duration_s,
+                seed=command.seed,
+                patient=command.patient,
+                learned_state=command.learned_state,
+            )
+            rows, abort_reason = self._tick_until_done(command, program)
+        except (ValueError, GymError) as err:
+            # A bad trial command (unknown mode, invalid patient) is refused as an aborted trial.
+            abort_reason = f"invalid_command: {err}"
+            program, rows = None, np.zeros((0, 0), dtype=np.float32)
+        if abort_reason:
+            self._driver.device.enter_safe_state()
+            self._publish_safety(abort_reason, command.trial_id)
+        outcome = (
+            program.outcome()
+            if program is not None
+            else TrialOutcome(metrics={}, learned_state={}, success=False)
+        )
+        raw_path = self._save_raw(command.trial_id, program, rows)
+        self._file_result(command, outcome, abort_reason, started_at, raw_path)
+        with self._lock:
+            self._current = None
+            self._state = "safe" if abort_reason else "idle"
+
+    def _tick_until_done(
+        self, command: StartTrial, program: TrialProgram
+    ) -> tuple[np.ndarray, str]:
+        """The 1 kHz loop. Returns the raw rows and the abort reason ("" if it ran its course)."""
+        n_max = math.ceil(command.duration_s / self._period_s) + 1
+        rows = np.empty((n_max, len(program.telemetry_channels)), dtype=np.float32)
+        frame = self._ticks_per_frame
+        clock = make_clock(self._station.clock, self._period_s)
+        clock.start()
+        n, seq, sent = 0, 0, 0
+        reason = ""
+        while not program.done and n < n_max:
+            try:
+                rows[n] = program.tick()
+            except SafetyError as err:
+                reason = err.reason
+                break
+            n += 1
+            if n - sent >= frame:
+                self._publish_telemetry(command.trial_id, program, rows[sent:n], seq, sent)
+                sent, seq = n, seq + 1
+                reason = self._stop_reason()
+                if reason:
+                    break
+                if time.monotonic() - self._last_status_s >= _STATUS_PERIOD_S:
+                    self._publish_status()
+            if clock.wait_for_tick() > self._period_s:
+                self._overruns += 1
+        if n > sent:
+            self._publish_telemetry(command.trial_id, program, rows[sent:n], seq, sent)
+        return rows[:n], reason
+
+    def _publish_telemetry(
+        self, trial_id: str, program: TrialProgram, block: np.ndarray, seq: int, first_tick: int
+    ) -> None:
+        header = TelemetryHeader(
+            station_id=self._station.id,
+            trial_id=trial_id,
+            seq=seq,
+            t0_s=first_tick * self._period_s,
+            period_s=self._period_s,
+            channels=program.telemetry_channels,
+        )
+        self._pub_telemetry.put(encode_telemetry(header, block))
+
+    def _publish_safety(self, reason: str, trial_id: str | None) -> None:
+        event = SafetyEvent(
+            station_id=self._station.id,
+            reason=reason,
+            trial_id=trial_id,
+            device_time_s=self._driver.device.time_s,
+            at=utc_now(),
+        )
+        log.warning("safety: %s (trial %s)", reason, trial_id)
+        self._pub_event.put(encode(event))
+
+    def _save_raw(self, trial_id: str, program: TrialProgram | None, rows: np.ndarray) -> Path:
+        path = self._raw_dir / f"{trial_id}.npz"
+        channels = np.array(program.telemetry_channels if program else (), dtype=str)
+        tmp = path.with_suffix(".tmp.npz")
+        np.savez_compressed(tmp, rows=rows, channels=channels, period_s=self._period_s)
+        tmp.replace(path)
+        return path
+
+    def _file_result(
+        self,
+        command: StartTrial,
+        outcome: TrialOutcome,
+        abort_reason: str,
+        started_at: str,
+        raw_path: Path,
+    ) -> None:
+        result = TrialResult(
+            trial_id=command.trial_id,
+            session_id=command.session_id,
+            trial_index=command.trial_index,
+            patient_id=command.patient_id,
+            station_id=self._station.id,
+            device_kind=self._driver.device_kind,
+            task=command.task,
+            mode=command.mode,
+            difficulty=command.difficulty,
+            status="aborted" if abort_reason else "completed",
+            success=outcome.success and not abort_reason,
+            abort_reason=abort_reason,
+            metrics={k: float(v) for k, v in outcome.metrics.items() if math.isfinite(v)},
+            learned_state=outcome.learned_state,
+            device_duration_s=self._driver.device.time_s,
+            started_at=started_at,
+            ended_at=utc_now(),
+            raw_data_path=str(raw_path),
+        )
+        payload = encode(result)
+        self._outbox.put(result.trial_id, payload)
+        self._pub_trial.put(payload)

@@ -1,0 +1,26 @@
+"""Messages, key expressions and the codec of the clinic bus."""
+
+from .codec import (
+    RejectionCounter,
+    TelemetryHeader,
+    decode,
+    decode_one_of,
+    decode_telemetry,
+    encode,
+    encode_telemetry,
+)
+from .keys import ClinicKeys
+from .messages import *  # noqa: F403  (the message models are the package's public surface)
+from .messages import __all__ as _message_names
+
+__all__ = [
+    "ClinicKeys",
+    "RejectionCounter",
+    "TelemetryHeader",
+    "decode",
+    "decode_one_of",
+    "decode_telemetry",
+    "encode",
+    "encode_telemetry",
+    *_message_names,
+]

@@ -1,0 +1,231 @@
+"""Pydantic models of every control message on the clinic bus.
+
+Each message carries `schema_version` and a `kind` tag, so a receiver can reject a payload
+meant for another topic or written by an incompatible release, with a reason it can count.
+Batched 1 kHz telemetry is not here: it travels as binary frames (`protocols.telemetry`).
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, StringConstraints
+
+__all__ = [
+    "SCHEMA_VERSION",
+    "AbortTrial",
+    "CommandReply",
+    "EStop",
+    "HistoryQuery",
+    "Message",
+    "PatientHistory",
+    "PatientRecord",
+    "SafetyEvent",
+    "SessionEvent",
+    "SessionPlan",
+    "SessionReply",
+    "SessionRequest",
+    "StartTrial",
+    "StationStatus",
+    "TrialAck",
+    "TrialResult",
+]
+
+SCHEMA_VERSION = 1
+
+#: Identifiers become Zenoh key chunks and file names: no "/", "*", "$" or spaces.
+Ident = Annotated[str, StringConstraints(pattern=r"^[A-Za-z0-9][A-Za-z0-9_.\-]{0,63}$")]
+
+
+class Message(BaseModel):
+    """Base of every bus message: frozen, strict about unknown fields, versioned."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+    schema_version: Literal[1] = SCHEMA_VERSION
+
+
+StationState = Literal["idle", "running", "safe", "estop"]
+
+
+class StationStatus(Message):
+    """Published by a station a few times a second and on every state change."""
+
+    kind: Literal["station_status"] = "station_status"
+    station_id: Ident
+    device_kind: str
+    state: StationState
+    tasks: tuple[str, ...]
+    patient_id: str | None = None
+    trial_id: str | None = None
+    task: str | None = None
+    difficulty: float | None = None
+    device_time_s: float = 0.0
+    loop_overruns: int = 0
+    rejected_messages: int = 0
+    pending_results: int = 0
+
+
+class StartTrial(Message):
+    """Scheduler -> station: run one trial (the station's `cmd` queryable)."""
+
+    kind: Literal["start_trial"] = "start_trial"
+    session_id: Ident
+    trial_id: Ident
+    #: Position of the trial in its session; retries of one trial share it.
+    trial_index: int = Field(ge=0)
+    patient_id: Ident
+    task: str
+    mode: str
+    difficulty: float = Field(default=1.0, gt=0.0, le=10.0)
+    duration_s: float = Field(gt=0.0, le=3600.0)
+    seed: int = Field(ge=0)
+    patient: dict[str, float] = Field(default_factory=dict)
+    learned_state: dict[str, Any] | None = None
+
+
+class AbortTrial(Message):
+    """Scheduler -> station: stop the running trial and go to the safe state."""
+
+    kind: Literal["abort_trial"] = "abort_trial"
+    trial_id: Ident
+    reason: str
+
+
+class CommandReply(Message):
+    """Station -> scheduler: whether a command was taken, and why not."""
+
+    kind: Literal["command_reply"] = "command_reply"
+    accepted: bool
+    reason: str = ""
+
+
+TrialStatus = Literal["completed", "aborted"]
+
+
+class TrialResult(Message):
+    """Station -> all: one finished trial. Stored idempotently by `trial_id`."""
+
+    kind: Literal["trial_result"] = "trial_result"
+    trial_id: Ident
+    session_id: Ident
+    trial_index: int = Field(ge=0)
+    patient_id: Ident
+    station_id: Ident
+    device_kind: str
+    task: str
+    mode: str
+    difficulty: float
+    status: TrialStatus
+    success: bool
+    abort_reason: str = ""
+    metrics: dict[str, float]
+    learned_state: dict[str, Any] = Field(default_factory=dict)
+    device_duration_s: float
+    started_at: str
+    ended_at: str
+    raw_data_path: str = ""
+
+
+class TrialAck(Message):
+    """History -> station: the result is durable; the outbox may forget it."""
+
+    kind: Literal["trial_ack"] = "trial_ack"
+    trial_id: Ident
+    duplicate: bool = False
+
+
+#: `interrupted` is transient (the scheduler waits and resumes); `abandoned` is final.
+SessionEventName = Literal[
+    "started", "trial_started", "completed", "interrupted", "resumed", "abandoned"
+]
+
+
+class SessionEvent(Message):
+    """Scheduler -> all: progress of a patient session."""
+
+    kind: Literal["session_event"] = "session_event"
+    session_id: Ident
+    patient_id: Ident
+    event: SessionEventName
+    trials_done: int = 0
+    trials_planned: int = 0
+    detail: str = ""
+    at: str
+
+
+class SafetyEvent(Message):
+    """Station -> all: a safety trigger put the device in its safe state."""
+
+    kind: Literal["safety_event"] = "safety_event"
+    station_id: Ident
+    reason: str
+    detail: str = ""
+    trial_id: str | None = None
+    device_time_s: float = 0.0
+    at: str
+
+
+class EStop(Message):
+    """Anyone authorised -> all stations: engage or release the emergency stop."""
+
+    kind: Literal["estop"] = "estop"
+    engaged: bool
+    source: str
+
+
+class PatientRecord(Message):
+    """A patient and the parameters of their simulated arm (ignored by real devices)."""
+
+    kind: Literal["patient"] = "patient"
+    patient_id: Ident
+    name: str = ""
+    fugl_meyer: int | None = Field(default=None, ge=0, le=66)
+    simulation: dict[str, float] = Field(default_factory=dict)
+
+
+class HistoryQuery(Message):
+    """Anyone -> history service: the history of one patient."""
+
+    kind: Literal["history_query"] = "history_query"
+    patient_id: Ident
+    session_id: str | None = None
+
+
+class PatientHistory(Message):
+    """History service -> asker: the patient, their trials, and the learned controller state."""
+
+    kind: Literal["patient_history"] = "patient_history"
+    patient: PatientRecord | None
+    trials: tuple[TrialResult, ...]
+    learned_state: dict[str, dict[str, Any]]
+
+
+class SessionPlan(Message):
+    """What a coordinator asks for: one patient, one station, one block of trials."""
+
+    kind: Literal["session_plan"] = "session_plan"
+    session_id: Ident
+    patient_id: Ident
+    station_id: Ident
+    task: str
+    mode: str
+    trials: int = Field(ge=1, le=1000)
+    trial_duration_s: float = Field(gt=0.0, le=3600.0)
+    difficulty: float = Field(default=1.0, gt=0.0, le=10.0)
+    seed: int = Field(default=0, ge=0)
+
+
+class SessionRequest(Message):
+    """Coordinator -> scheduler: start (or resume) a session."""
+
+    kind: Literal["session_request"] = "session_request"
+    plan: SessionPlan
+
+
+class SessionReply(Message):
+    """Scheduler -> coordinator: the session was taken (or why not)."""
+
+    kind: Literal["session_reply"] = "session_reply"
+    accepted: bool
+    reason: str = ""
+    trials_already_done: int = 0
