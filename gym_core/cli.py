@@ -53,7 +53,7 @@ for _sub, _name in [
     app.add_typer(_sub, name=_name)
 
 console = Console()
-err_console = Console(stderr=True)
+err_console = Console(stderr=True, soft_wrap=True)
 
 ConfigOpt = Annotated[
     Path,
@@ -73,6 +73,7 @@ JsonOpt = Annotated[bool, typer.Option("--json", help="Print JSON instead of a t
 @app.command()
 def up(config: Annotated[Path, typer.Argument(help="Clinic file (TOML).")]) -> None:
     """Start a whole clinic (router, history, scheduler, stations) and keep it running."""
+    from .clinic import running_clinic
     from .processes import stop_on_signals
 
     stop = stop_on_signals()
@@ -317,7 +318,7 @@ def main() -> None:
     try:
         app()
     except GymError as err:
-        err_console.print(f"[red]error:[/] {err}")
+        print(f"error: {err}", file=sys.stderr)
         sys.exit(2)
     except KeyboardInterrupt:
         sys.exit(130)

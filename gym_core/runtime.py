@@ -102,6 +102,8 @@ class StationRuntime:
         self.rejections = RejectionCounter()
         self._lock = threading.Lock()
         self._flags = _Flags()
+        # Read by the loop every tick without the lock (a plain attribute read is atomic).
+        self._halt = False
         self._commands: list[StartTrial] = []
         self._current: StartTrial | None = None
         self._state = "idle"
@@ -153,6 +155,7 @@ class StationRuntime:
                 running = self._current is not None and self._current.trial_id == command.trial_id
                 if running:
                     self._flags.abort_reason = f"aborted by scheduler: {command.reason}"
+                    self._halt = True
                 return CommandReply(accepted=running, reason="" if running else "not running")
             if self._flags.estop_engaged:
                 return CommandReply(accepted=False, reason="e-stop engaged")
@@ -184,6 +187,7 @@ class StationRuntime:
             return
         with self._lock:
             self._flags.estop_engaged = estop.engaged
+            self._halt = self._halt or estop.engaged
         log.warning("e-stop %s by %s", "engaged" if estop.engaged else "released", estop.source)
 
     def _on_scheduler_liveliness(self, sample: zenoh.Sample) -> None:
@@ -203,6 +207,7 @@ class StationRuntime:
         """Ask the loop to finish: a running trial is aborted into the safe state."""
         with self._lock:
             self._flags.stopping = True
+            self._halt = True
 
     def run(self) -> None:
         """Serve commands until `stop()`; resend unacknowledged results meanwhile."""
@@ -213,7 +218,11 @@ class StationRuntime:
                     if self._flags.stopping:
                         break
                     command = self._commands.pop(0) if self._commands else None
-                    self._state = "estop" if self._flags.estop_engaged else "idle"
+                    # "safe" (after an abort) stays until the next trial; "estop" until released.
+                    if self._flags.estop_engaged:
+                        self._state = "estop"
+                    elif self._state == "estop":
+                        self._state = "idle"
                 if command is not None:
                     self._run_trial(command)
                 self._housekeeping(force_status=command is not None)
@@ -271,6 +280,7 @@ class StationRuntime:
         with self._lock:
             self._current = command
             self._flags.abort_reason = ""
+            self._halt = self._flags.stopping or self._flags.estop_engaged
             self._state = "running"
         self._publish_status()
         abort_reason = ""
@@ -284,11 +294,11 @@ class StationRuntime:
                 patient=command.patient,
                 learned_state=command.learned_state,
             )
-            rows, abort_reason = self._tick_until_done(command, program)
+            rows, abort_reason, loop_metrics = self._tick_until_done(command, program)
         except (ValueError, GymError) as err:
             # A bad trial command (unknown mode, invalid patient) is refused as an aborted trial.
             abort_reason = f"invalid_command: {err}"
-            program, rows = None, np.zeros((0, 0), dtype=np.float32)
+            program, rows, loop_metrics = None, np.zeros((0, 0), dtype=np.float32), {}
         if abort_reason:
             self._driver.device.enter_safe_state()
             self._publish_safety(abort_reason, command.trial_id)
@@ -297,6 +307,7 @@ class StationRuntime:
             if program is not None
             else TrialOutcome(metrics={}, learned_state={}, success=False)
         )
+        outcome.metrics.update(loop_metrics)
         raw_path = self._save_raw(command.trial_id, program, rows)
         self._file_result(command, outcome, abort_reason, started_at, raw_path)
         with self._lock:
@@ -305,16 +316,24 @@ class StationRuntime:
 
     def _tick_until_done(
         self, command: StartTrial, program: TrialProgram
-    ) -> tuple[np.ndarray, str]:
-        """The 1 kHz loop. Returns the raw rows and the abort reason ("" if it ran its course)."""
+    ) -> tuple[np.ndarray, str, dict[str, float]]:
+        """The 1 kHz loop: raw rows, the abort reason ("" if it ran its course), loop metrics.
+
+        E-stop, abort and shutdown are seen at the next tick (callbacks set `_halt`); the
+        scheduler-liveliness timeout is checked once per telemetry frame.
+        """
         n_max = math.ceil(command.duration_s / self._period_s) + 1
         rows = np.empty((n_max, len(program.telemetry_channels)), dtype=np.float32)
+        lateness_s = np.zeros(n_max)
         frame = self._ticks_per_frame
         clock = make_clock(self._station.clock, self._period_s)
+        n, seq, sent, reason = 0, 0, 0, ""
+        wall_start = time.perf_counter()
         clock.start()
-        n, seq, sent = 0, 0, 0
-        reason = ""
         while not program.done and n < n_max:
+            if self._halt:
+                reason = self._stop_reason()
+                break
             try:
                 rows[n] = program.tick()
             except SafetyError as err:
@@ -324,16 +343,34 @@ class StationRuntime:
             if n - sent >= frame:
                 self._publish_telemetry(command.trial_id, program, rows[sent:n], seq, sent)
                 sent, seq = n, seq + 1
-                reason = self._stop_reason()
-                if reason:
+                if reason := self._stop_reason():
                     break
                 if time.monotonic() - self._last_status_s >= _STATUS_PERIOD_S:
                     self._publish_status()
-            if clock.wait_for_tick() > self._period_s:
-                self._overruns += 1
+            lateness_s[n - 1] = clock.wait_for_tick()
+        wall_s = time.perf_counter() - wall_start
         if n > sent:
             self._publish_telemetry(command.trial_id, program, rows[sent:n], seq, sent)
-        return rows[:n], reason
+        return rows[:n], reason, self._loop_metrics(lateness_s[:n], n, wall_s)
+
+    def _loop_metrics(self, lateness_s: np.ndarray, ticks: int, wall_s: float) -> dict[str, float]:
+        """Station health of one trial: pacing error (realtime) and speed (both clocks)."""
+        overruns = int(np.count_nonzero(lateness_s > self._period_s))
+        self._overruns += overruns
+        metrics = {
+            "loop_ticks": float(ticks),
+            "loop_wall_s": wall_s,
+            "loop_realtime_factor": ticks * self._period_s / wall_s if wall_s > 0 else 0.0,
+            "loop_overruns": float(overruns),
+        }
+        if self._station.clock == "realtime" and ticks:
+            p50, p99 = np.percentile(lateness_s, [50, 99])
+            metrics |= {
+                "loop_lateness_p50_us": p50 * 1e6,
+                "loop_lateness_p99_us": p99 * 1e6,
+                "loop_lateness_max_us": float(lateness_s.max()) * 1e6,
+            }
+        return metrics
 
     def _publish_telemetry(
         self, trial_id: str, program: TrialProgram, block: np.ndarray, seq: int, first_tick: int

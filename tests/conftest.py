@@ -1,0 +1,37 @@
+"""Shared fixtures: clinic files on free loopback ports, and isolated local Zenoh sessions."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+import zenoh
+
+from gym_core.clinic import write_clinic_file
+from gym_core.config import ClinicConfig, load_config
+
+
+@pytest.fixture
+def clinic_file(tmp_path: Path) -> Path:
+    """A clinic file with one Theradrive station, its router on a free 127.0.0.1 port."""
+    return write_clinic_file(tmp_path / "clinic", name="test", stations=[("td1", "theradrive")])
+
+
+@pytest.fixture
+def clinic(clinic_file: Path) -> ClinicConfig:
+    """The validated clinic of `clinic_file`."""
+    return load_config(clinic_file)
+
+
+@pytest.fixture
+def local_session() -> Iterator[zenoh.Session]:
+    """A Zenoh peer that talks to nobody but itself: a real bus inside one process."""
+    conf = zenoh.Config()
+    conf.insert_json5("mode", json.dumps("peer"))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    conf.insert_json5("listen/endpoints", "[]")
+    conf.insert_json5("connect/endpoints", "[]")
+    with zenoh.open(conf) as session:
+        yield session

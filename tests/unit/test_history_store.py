@@ -1,0 +1,76 @@
+"""The history store is idempotent by trial id and keeps learned state from completed trials."""
+
+from __future__ import annotations
+
+import sqlite3
+
+from gym_core.history import HistoryStore
+from protocols import PatientRecord, SafetyEvent, TrialResult
+
+
+def _result(trial_id: str, *, status: str = "completed", state: dict | None = None, **kw):
+    fields = dict(
+        trial_id=trial_id,
+        session_id="s1",
+        trial_index=0,
+        patient_id="p1",
+        station_id="td1",
+        device_kind="theradrive",
+        task="tracking",
+        mode="position_adaptive",
+        difficulty=1.0,
+        status=status,
+        success=status == "completed",
+        metrics={"rms_error_rad": 0.3},
+        learned_state=state or {},
+        device_duration_s=60.0,
+        started_at=f"2026-01-01T00:00:0{trial_id[-1]}+00:00",
+        ended_at=f"2026-01-01T00:01:0{trial_id[-1]}+00:00",
+    )
+    fields.update(kw)
+    return TrialResult(**fields)
+
+
+def test_a_trial_is_stored_once_however_often_it_arrives(tmp_path):
+    with HistoryStore(tmp_path / "h.sqlite") as store:
+        assert store.store_trial(_result("t1")) is True
+        assert store.store_trial(_result("t1")) is False
+        assert [t.trial_id for t in store.trials("p1")] == ["t1"]
+
+
+def test_trials_come_back_in_the_order_they_ended_and_filter_by_session(tmp_path):
+    with HistoryStore(tmp_path / "h.sqlite") as store:
+        for tid in ("t3", "t1", "t2"):
+            store.store_trial(_result(tid, session_id="s2" if tid == "t2" else "s1"))
+        assert [t.trial_id for t in store.trials("p1")] == ["t1", "t2", "t3"]
+        assert [t.trial_id for t in store.trials("p1", session_id="s1")] == ["t1", "t3"]
+
+
+def test_learned_state_moves_only_with_completed_trials(tmp_path):
+    with HistoryStore(tmp_path / "h.sqlite") as store:
+        store.store_trial(_result("t1", state={"k": [1.0]}))
+        store.store_trial(_result("t2", status="aborted", state={"k": [9.0]}, abort_reason="x"))
+        assert store.learned_state("p1") == {"theradrive": {"k": [1.0]}}
+        store.store_trial(_result("t3", state={"k": [2.0]}))
+        assert store.learned_state("p1") == {"theradrive": {"k": [2.0]}}
+
+
+def test_everything_survives_closing_and_reopening_the_file(tmp_path):
+    path = tmp_path / "h.sqlite"
+    with HistoryStore(path) as store:
+        store.put_patient(PatientRecord(patient_id="p1", fugl_meyer=29))
+        store.store_trial(_result("t1", state={"k": [1.0]}))
+        store.record_safety_event(SafetyEvent(station_id="td1", reason="estop", at="now"))
+    with HistoryStore(path) as store:
+        history = store.history("p1")
+        assert history.patient is not None and history.patient.fugl_meyer == 29
+        assert [t.trial_id for t in history.trials] == ["t1"]
+        assert history.learned_state == {"theradrive": {"k": [1.0]}}
+        assert [e.reason for e in store.safety_events()] == ["estop"]
+    assert sqlite3.connect(path).execute("PRAGMA journal_mode").fetchone()[0] == "wal"
+
+
+def test_an_unknown_patient_has_an_empty_history(tmp_path):
+    with HistoryStore(tmp_path / "h.sqlite") as store:
+        history = store.history("nobody")
+        assert history.patient is None and history.trials == () and history.learned_state == {}
