@@ -16,7 +16,7 @@ from .base import StationDriver
 __all__ = ["DRIVERS", "make_driver", "run_station"]
 
 #: Device kind -> "module:class" of its driver (imported on demand: MuJoCo loads slowly).
-DRIVERS = {"theradrive": "devices.theradrive.station:TheradriveDriver"}
+DRIVERS = {"theradrive": "devices.theradrive.driver:TheradriveDriver"}
 
 
 def make_driver(device_kind: str) -> StationDriver:

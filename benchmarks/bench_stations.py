@@ -1,0 +1,147 @@
+"""Station benchmarks: cost per 1 kHz tick, real-time factor in fast mode, realtime pacing.
+
+Not a test: run it on a quiet machine and read the table.
+
+    python benchmarks/bench_stations.py [--realtime-s 60] [--fast-s 120] [--out FILE.md]
+
+1. Tick cost: the driver's trial program alone (device physics + controllers), timed over
+   batches of 1000 ticks.
+2. Fast mode: a whole station (`StationRuntime` with a real in-process Zenoh session,
+   telemetry frames published, outbox, raw record) running one trial; real-time factor =
+   simulated seconds / wall seconds.
+3. Realtime mode: the same station paced to the wall clock; lateness of every tick's wake-up
+   (p50, p99, max) over the trial.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import zenoh
+
+from devices.registry import make_driver
+from gym_core.config import ClinicConfig, StationConfig
+from gym_core.runtime import StationRuntime
+from protocols import ClinicKeys, StartTrial, TrialResult, decode, encode
+
+#: (device kind, task, mode, patient) of each benchmarked station.
+STATIONS = [
+    ("theradrive", "tracking", "position_adaptive", {"impairment_a": 0.25, "impairment_b": 1.0}),
+]
+
+
+def tick_cost_us(kind: str, task: str, mode: str, patient: dict, ticks: int = 20_000) -> dict:
+    """Mean and spread of the program's cost per tick, in microseconds."""
+    driver = make_driver(kind)
+    program = driver.start_trial(
+        task=task,
+        mode=mode,
+        difficulty=1.0,
+        duration_s=ticks * driver.device.control_period_s + 1.0,
+        seed=0,
+        patient=patient,
+        learned_state=None,
+    )
+    batch = 1000
+    per_batch = []
+    for _ in range(ticks // batch):
+        start = time.perf_counter()
+        for _ in range(batch):
+            program.tick()
+        per_batch.append((time.perf_counter() - start) / batch * 1e6)
+    values = np.array(per_batch)
+    return {
+        "mean": float(values.mean()),
+        "p50": float(np.median(values)),
+        "max": float(values.max()),
+    }
+
+
+def _local_session() -> zenoh.Session:
+    conf = zenoh.Config()
+    conf.insert_json5("mode", json.dumps("peer"))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    conf.insert_json5("listen/endpoints", "[]")
+    conf.insert_json5("connect/endpoints", "[]")
+    return zenoh.open(conf)
+
+
+def station_trial(
+    kind: str, task: str, mode: str, patient: dict, *, clock: str, duration_s: float
+) -> dict:
+    """Run one trial on a whole station; return the loop metrics it reported."""
+    with tempfile.TemporaryDirectory() as tmp, _local_session() as session:
+        station = StationConfig(id="bench", device=kind, clock=clock, scheduler_timeout_s=3600)
+        clinic = ClinicConfig(name="bench", data_dir=Path(tmp), stations=(station,))
+        keys = ClinicKeys(clinic.name)
+        runtime = StationRuntime(clinic, station, make_driver(kind), session)
+        results: list[TrialResult] = []
+        sub = session.declare_subscriber(
+            keys.station("bench", "trial"),
+            lambda s: results.append(decode(s.payload.to_bytes(), TrialResult)),
+        )
+        loop = threading.Thread(target=runtime.run)
+        loop.start()
+        command = StartTrial(
+            session_id="bench",
+            trial_id=f"bench-{clock}",
+            trial_index=0,
+            patient_id="bench",
+            task=task,
+            mode=mode,
+            duration_s=duration_s,
+            seed=0,
+            patient=patient,
+        )
+        list(session.get(keys.station("bench", "cmd"), payload=encode(command), timeout=5))
+        while not results:
+            time.sleep(0.05)
+        runtime.stop()
+        loop.join()
+        sub.undeclare()
+        return results[0].metrics
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--realtime-s", type=float, default=60.0)
+    parser.add_argument("--fast-s", type=float, default=120.0)
+    parser.add_argument("--out", type=Path, default=None, help="Also write the table here.")
+    args = parser.parse_args()
+    lines = [
+        f"Machine: {platform.machine()}, {os.cpu_count()} cores, "
+        f"Python {platform.python_version()}",
+        "",
+        "| station | tick cost mean (us) | tick cost p50 / max of 1000-tick batches (us) "
+        "| fast-mode real-time factor | realtime lateness p50 / p99 / max (us) | overruns |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
+    for kind, task, mode, patient in STATIONS:
+        cost = tick_cost_us(kind, task, mode, patient)
+        fast = station_trial(kind, task, mode, patient, clock="fast", duration_s=args.fast_s)
+        real = station_trial(
+            kind, task, mode, patient, clock="realtime", duration_s=args.realtime_s
+        )
+        lines.append(
+            f"| {kind} ({mode}) | {cost['mean']:.1f} | {cost['p50']:.1f} / {cost['max']:.1f} "
+            f"| {fast['loop_realtime_factor']:.1f}x over {args.fast_s:.0f} s "
+            f"| {real['loop_lateness_p50_us']:.0f} / {real['loop_lateness_p99_us']:.0f} / "
+            f"{real['loop_lateness_max_us']:.0f} over {args.realtime_s:.0f} s "
+            f"| {real['loop_overruns']:.0f} |"
+        )
+    table = "\n".join(lines)
+    print(table)
+    if args.out:
+        args.out.write_text(table + "\n")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,73 @@
+"""`rehab-gym up` and `rehab-gym demo` as a coordinator runs them: real subprocesses."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import psutil
+import pytest
+
+from gym_core.bus import open_session
+from gym_core.client import ClinicClient
+
+from .procs import wait_for
+
+pytestmark = [pytest.mark.integration, pytest.mark.timeout(300)]
+
+
+def _rehab_gym(*args: str, **kw) -> subprocess.Popen[str]:  # type: ignore[no-untyped-def]
+    return subprocess.Popen(
+        [sys.executable, "-m", "gym_core.cli", *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+        **kw,
+    )
+
+
+def test_up_starts_every_process_restarts_a_crashed_station_and_stops_cleanly(clinic, clinic_file):
+    up = _rehab_gym("up", str(clinic_file))
+    try:
+        with open_session(clinic.bus, wait_s=60) as session:
+            client = ClinicClient(session, clinic.name)
+            expected = {"history/main", "scheduler/main", "station/td1"}
+            client.wait_until_alive(expected, 60)
+            children = psutil.Process(up.pid).children()
+            assert len(children) == 4  # router, history, scheduler, station
+            station = next(c for c in children if "station" in " ".join(c.cmdline()))
+            station.send_signal(signal.SIGKILL)
+            wait_for(lambda: "station/td1" not in client.alive(), 10, "the station to vanish")
+            client.wait_until_alive(expected, 60)
+        up.send_signal(signal.SIGTERM)
+        out, err = up.communicate(timeout=30)
+    finally:
+        if up.poll() is None:
+            up.kill()
+    assert up.returncode == 0, err
+    assert "clinic stopped" in out and "restart 1" in err
+    for child in children:
+        assert not psutil.pid_exists(child.pid) or child.status() == psutil.STATUS_ZOMBIE
+
+
+def test_demo_runs_a_session_and_reports_where_the_data_lives(tmp_path):
+    started = time.monotonic()
+    demo = _rehab_gym(
+        "demo", "--trials", "2", "--trial-duration", "10", "--data-dir", str(tmp_path), "--json"
+    )
+    out, err = demo.communicate(timeout=240)
+    assert demo.returncode == 0, err
+    summary = json.loads(out)
+    assert len(summary["trials"]) == 2
+    assert all(t["status"] == "completed" for t in summary["trials"])
+    assert all(0.0 < t["metrics"]["rms_error_rad"] < 1.0 for t in summary["trials"])
+    assert summary["data_dir"].startswith(str(tmp_path))
+    assert os.path.exists(summary["history_database"])
+    assert all(os.path.exists(t["raw_data_path"]) for t in summary["trials"])
+    assert "session demo-" in err  # the progress and the table go to stderr with --json
+    assert time.monotonic() - started < 240
