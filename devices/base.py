@@ -27,6 +27,8 @@ class Device(abc.ABC):
 
     #: Control period the device expects between `apply` calls, in seconds.
     control_period_s: float
+    #: Length of the command array `apply` takes.
+    command_size: int
 
     @abc.abstractmethod
     def reset(self, *, rng: np.random.Generator) -> None:
@@ -46,7 +48,10 @@ class Device(abc.ABC):
 
     @abc.abstractmethod
     def enter_safe_state(self) -> None:
-        """Zero assistance and brake, as the paper's device does; idempotent."""
+        """Zero assistance, and brake where the device has brakes, as the paper's device does.
+
+        Idempotent. The Theradrive has no brake: its safe state zeroes the motor current.
+        """
 
     @property
     @abc.abstractmethod

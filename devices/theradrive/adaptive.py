@@ -1,0 +1,163 @@
+"""Adaptive outer loop and the control modes of Table 2 (§2.4.1 of seed 004).
+
+Patient performance is the RMS tracking error over the last 3 s, compared with a desired error
+of 0.25 rad. The controller runs continuously (every 1 kHz tick): "stiffness values in a quadrant
+centred around the end effector are adjusted proportionally to the difference between actual and
+desired tracking error", an error below the target making the field more resistive and one above
+it more assistive:
+
+    dk_n/dt = γ · w_n(θ) · (e_target − e_rms),
+
+where w_n is the weight of node n in the quadrant (90°) centred on the end effector. We use a
+triangular window, w_n = max(0, 1 − |θ_n − θ| / 45°), so the update moves smoothly as the crank
+turns (the paper's §4.2 mentions a spatial smoothing window); the weights of the nodes always sum
+to 2. Plain adaptive mode uses one stiffness for the whole workspace (w_n = 1 for every node).
+
+γ was chosen so that the workspace-averaged stiffness of the healthy arm model follows a first
+order response with a time constant near the paper's 90 s: τ scales about as 1/γ, and trial
+runs gave τ ≈ 182 s at γ = 0.15 and ≈ 189 s at γ = 0.3 with the 4 N·m/rad resistive bound
+(the bound slows the rise), so γ = 0.6 N·m/rad per (rad·s). `devices/theradrive/experiment.py`
+fits and reports the resulting τ.
+
+Stiffness bounds (our choice): −40 N·m/rad (assistive; 10 N·m at 0.25 rad, well inside the
+limiter) and +4 N·m/rad (resistive). A repelling spring stiffer than the arm's own stiffness
+seen at the crank is unstable for the patient; the simulated arm's is 4.4 N·m/rad at the vertical
+crank and 1.2 near its singular posture at θ ≈ −0.9 rad, and with a higher bound the 3-s RMS
+(which cannot localise the error finely) let nodes overshoot into runaway excursions.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from devices.theradrive.field import NODE_COUNT, NODE_SPACING_RAD
+
+__all__ = [
+    "MODES",
+    "AdaptiveParams",
+    "Mode",
+    "Polarity",
+    "RmsWindow",
+    "adapt_step",
+    "clamp_stiffness",
+    "workspace_mean_stiffness",
+]
+
+#: The control modes of Table 2 of seed 004.
+MODES = ("zero_impedance", "constant_spring", "adaptive_spring", "position_adaptive")
+Mode = Literal["zero_impedance", "constant_spring", "adaptive_spring", "position_adaptive"]
+#: "assist_only": stiffness ≤ 0; "resist_only": ≥ 0; "both": the adaptive loop decides.
+Polarity = Literal["both", "assist_only", "resist_only"]
+
+
+class AdaptiveParams(BaseModel):
+    """Parameters of the adaptive outer loop."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    target_rms_rad: float = Field(0.25, gt=0.0)  # desired error of §2.4.1 of seed 004
+    gain_nm_per_rad2_s: float = Field(0.6, ge=0.0)  # γ, see the module docstring
+    window_s: float = Field(3.0, gt=0.0)  # RMS window of §2.4.1 of seed 004
+    quadrant_half_width_rad: float = Field(math.pi / 4.0, gt=0.0)
+    min_stiffness_nm_per_rad: float = Field(-40.0, le=0.0)
+    max_stiffness_nm_per_rad: float = Field(4.0, ge=0.0)
+    polarity: Polarity = "both"
+    position_dependent: bool = True
+    period_s: float = Field(0.001, gt=0.0)
+
+    @model_validator(mode="after")
+    def _check_window(self) -> AdaptiveParams:
+        ticks = self.window_s / self.period_s
+        if abs(ticks - round(ticks)) > 1e-6 or round(ticks) < 1:
+            raise ValueError(
+                f"window_s / period_s must be a whole number of ticks, got {ticks} "
+                f"({self.window_s} s / {self.period_s} s)"
+            )
+        return self
+
+    @property
+    def bounds_nm_per_rad(self) -> tuple[float, float]:
+        """Stiffness range allowed by the polarity and the safety bounds."""
+        low, high = self.min_stiffness_nm_per_rad, self.max_stiffness_nm_per_rad
+        if self.polarity == "assist_only":
+            return low, 0.0
+        if self.polarity == "resist_only":
+            return 0.0, high
+        return low, high
+
+
+class RmsWindow:
+    """RMS of the tracking error over a sliding window, O(1) per sample (a ring buffer).
+
+    Stateful by design: it is a measurement filter over the last `window_s`, not a controller.
+    Before the window fills, the RMS is over the samples so far.
+    """
+
+    __slots__ = ("_count", "_index", "_size", "_squares", "_sum")
+
+    def __init__(self, *, window_s: float, period_s: float) -> None:
+        self._size = round(window_s / period_s)
+        self._squares = [0.0] * self._size
+        self._index = 0
+        self._count = 0
+        self._sum = 0.0
+
+    def push(self, error_rad: float) -> float:
+        """Add one error sample; return the RMS over the window in rad."""
+        square = error_rad * error_rad
+        index = self._index
+        self._sum += square - self._squares[index]
+        self._squares[index] = square
+        index += 1
+        if index == self._size:
+            index = 0
+            # Re-sum once per window so rounding errors of the running sum cannot accumulate.
+            self._sum = math.fsum(self._squares)
+        self._index = index
+        if self._count < self._size:
+            self._count += 1
+        return self.value
+
+    @property
+    def value(self) -> float:
+        """RMS over the window so far, in rad (0 before the first sample)."""
+        if self._count == 0:
+            return 0.0
+        return math.sqrt(max(self._sum, 0.0) / self._count)
+
+
+def clamp_stiffness(value: float, bounds: tuple[float, float]) -> float:
+    """Clamp a stiffness to (low, high)."""
+    return min(max(value, bounds[0]), bounds[1])
+
+
+def adapt_step(
+    nodes: tuple[float, ...], angle_rad: float, rms_error_rad: float, params: AdaptiveParams
+) -> tuple[float, ...]:
+    """One tick of the adaptive loop: return the new 17 stiffness nodes (N·m/rad)."""
+    rate = params.gain_nm_per_rad2_s * (params.target_rms_rad - rms_error_rad) * params.period_s
+    bounds = params.bounds_nm_per_rad
+    if not params.position_dependent:
+        return (clamp_stiffness(nodes[0] + rate, bounds),) * NODE_COUNT
+    position = (angle_rad + math.pi) / NODE_SPACING_RAD
+    half_width = params.quadrant_half_width_rad / NODE_SPACING_RAD
+    first = max(math.ceil(position - half_width), 0)
+    last = min(math.floor(position + half_width), NODE_COUNT - 1)
+    new = list(nodes)
+    for index in range(first, last + 1):
+        weight = 1.0 - abs(index - position) / half_width
+        if weight > 0.0:
+            new[index] = clamp_stiffness(new[index] + rate * weight, bounds)
+    return tuple(new)
+
+
+def workspace_mean_stiffness(nodes: tuple[float, ...]) -> float:
+    """Mean of the interpolated stiffness over the ±135° workspace, in N·m/rad.
+
+    Nodes 2 … 14 span exactly ±135°, so the integral of the piecewise-linear k(θ) is the
+    trapezoid rule over them (12 intervals).
+    """
+    return (0.5 * (nodes[2] + nodes[14]) + sum(nodes[3:14])) / 12.0
