@@ -34,7 +34,12 @@ from protocols import ClinicKeys, StartTrial, TrialResult, decode, encode
 
 #: (device kind, task, mode, patient) of each benchmarked station.
 STATIONS = [
-    ("theradrive", "tracking", "position_adaptive", {"impairment_a": 0.25, "impairment_b": 1.0}),
+    (
+        "theradrive",
+        "tracking",
+        "position_adaptive",
+        {"impairment_a": 0.3, "impairment_b": 2.0, "phase_rad": 1.0},
+    ),
 ]
 
 

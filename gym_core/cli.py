@@ -52,8 +52,9 @@ for _sub, _name in [
 ]:
     app.add_typer(_sub, name=_name)
 
-console = Console()
-err_console = Console(stderr=True, soft_wrap=True)
+# Off a terminal (pipes, CI logs) rich would wrap at 80 columns; tables and paths need more.
+console = Console(width=None if sys.stdout.isatty() else 160)
+err_console = Console(stderr=True, width=None if sys.stderr.isatty() else 160)
 
 ConfigOpt = Annotated[
     Path,
@@ -143,6 +144,9 @@ def patients_add(
     ] = 0.0,
     impairment_b: Annotated[
         float, typer.Option(help="Simulated arm: period b of eq. 12, seed 004, in rad.")
+    ] = 2.0,
+    impairment_phase: Annotated[
+        float, typer.Option(help="Simulated arm: phase of eq. 12's sawtooth, in rad.")
     ] = 1.0,
     config: ConfigOpt = Path("clinic.toml"),
 ) -> None:
@@ -156,7 +160,11 @@ def patients_add(
         patient_id=patient_id,
         name=name,
         fugl_meyer=fugl_meyer,
-        simulation={"impairment_a": impairment_a, "impairment_b": impairment_b},
+        simulation={
+            "impairment_a": impairment_a,
+            "impairment_b": impairment_b,
+            "phase_rad": impairment_phase,
+        },
     )
     with HistoryStore(load_config(config).history_path) as store:
         store.put_patient(record)
@@ -221,6 +229,53 @@ def history_show(
     console.print(trial_table(history.trials, title=f"history of {patient_id}"))
 
 
+# -- dashboards --------------------------------------------------------------------------------
+
+
+@app.command()
+def dashboard(
+    config: ConfigOpt = Path("clinic.toml"),
+    spawn: Annotated[bool, typer.Option("--spawn", help="Open the native rerun viewer.")] = False,
+    web: Annotated[
+        bool, typer.Option("--web", help="Serve the web viewer on 127.0.0.1 and print its URL.")
+    ] = False,
+    save: Annotated[Path | None, typer.Option(help="Also record to this .rrd file.")] = None,
+    grpc_port: Annotated[int, typer.Option(help="rerun gRPC port (127.0.0.1 only).")] = 9876,
+    web_port: Annotated[int, typer.Option(help="Web viewer port.")] = 9090,
+) -> None:
+    """Watch the clinic live in rerun: overview, every station, every safety event."""
+    from dashboard.process import DashboardOptions, run_dashboard, web_viewer_url
+
+    from .processes import configure_logging, stop_on_signals
+
+    configure_logging("dashboard")
+    options = DashboardOptions(
+        save=save, web=web, spawn=spawn, grpc_port=grpc_port, web_port=web_port
+    )
+    if web:
+        console.print(f"dashboard: {web_viewer_url(options)}")
+    try:
+        run_dashboard(load_config(config), options, stop_on_signals())
+    except ValueError as err:
+        raise GymError(str(err)) from None
+
+
+@app.command()
+def replay(
+    recording: Annotated[Path, typer.Argument(help="A recording saved with --save.")],
+    web: Annotated[
+        bool, typer.Option("--web", help="Serve it to a browser on 127.0.0.1 instead.")
+    ] = False,
+) -> None:
+    """Replay a saved session recording in the rerun viewer."""
+    import subprocess
+
+    if not recording.is_file():
+        raise GymError(f"{recording}: no such recording")
+    args = ["--web-viewer", "--bind", "127.0.0.1"] if web else []
+    subprocess.run([sys.executable, "-m", "rerun", *args, str(recording)], check=False)
+
+
 # -- sessions, demo, experiments --------------------------------------------------------------
 
 
@@ -259,9 +314,16 @@ def demo(
     data_dir: Annotated[Path, typer.Option(help="Where the demo clinic keeps its data.")] = Path(
         "rehab-gym-demo"
     ),
+    no_dashboard: Annotated[
+        bool, typer.Option("--no-dashboard", help="No rerun dashboard (no recording either).")
+    ] = False,
     as_json: JsonOpt = False,
 ) -> None:
-    """Start a simulated clinic and run a Theradrive session for a simulated stroke patient."""
+    """Start a simulated clinic and run a Theradrive session for a simulated stroke patient.
+
+    The clinic's parts run as separate processes over Zenoh on 127.0.0.1; a dashboard records
+    the session and serves the rerun web viewer on 127.0.0.1 while it runs.
+    """
     from .demo import run_demo
 
     summary = run_demo(
@@ -269,6 +331,7 @@ def demo(
         trials=trials,
         trial_duration_s=trial_duration,
         console=err_console if as_json else console,
+        dashboard=not no_dashboard,
     )
     if as_json:
         print(json.dumps(summary, indent=2))

@@ -106,6 +106,7 @@ class SessionFollower:
         self._on_trial = on_trial
         self._on_event = on_event
         self._final: SessionEvent | None = None
+        self._seen: set[str] = set()
         self._ended = threading.Event()
         self._handles = [
             session.declare_subscriber(keys.station("*", "trial"), self._trial),
@@ -117,7 +118,9 @@ class SessionFollower:
             result = decode(sample.payload.to_bytes(), TrialResult)
         except ProtocolError:
             return
-        if result.session_id == self._session_id:
+        # Results are resent until the history acknowledges them: report each once.
+        if result.session_id == self._session_id and result.trial_id not in self._seen:
+            self._seen.add(result.trial_id)
             self._on_trial(result)
 
     def _event(self, sample: zenoh.Sample) -> None:

@@ -62,9 +62,15 @@ def write_clinic_file(
 
 @contextmanager
 def running_clinic(
-    config_path: Path, *, on_note: Callable[[str], None] = lambda _note: None
+    config_path: Path,
+    *,
+    on_note: Callable[[str], None] = lambda _note: None,
+    dashboard_args: list[str] | None = None,
 ) -> Iterator[tuple[ClinicConfig, ClinicClient, Supervisor]]:
-    """Start every process of the clinic file, wait until all are up, stop them on exit."""
+    """Start every process of the clinic file, wait until all are up, stop them on exit.
+
+    `dashboard_args` (the arguments of `rehab-gym dashboard`) adds a dashboard process.
+    """
     clinic = load_config(config_path)
     if not clinic.stations:
         raise ConfigError(f"{config_path}: stations: a clinic needs at least one station")
@@ -72,11 +78,14 @@ def running_clinic(
         config_path.resolve(),
         [s.id for s in clinic.stations],
         router=bool(clinic.bus.router_listen),
+        dashboard_args=dashboard_args,
     )
     supervisor = Supervisor(specs, clinic.data_dir / "logs")
     with supervisor, open_session(clinic.bus, wait_s=_STARTUP_S) as session:
         client = ClinicClient(session, clinic.name)
         expected = {"history/main", "scheduler/main"} | {f"station/{s.id}" for s in clinic.stations}
+        if dashboard_args is not None:
+            expected.add("dashboard/main")
         try:
             client.wait_until_alive(expected, _STARTUP_S)
         except TransportError as err:

@@ -1,14 +1,14 @@
 """`rehab-gym demo`: a whole simulated clinic, one patient session, a summary.
 
 The clinic's parts run as separate OS processes over Zenoh on 127.0.0.1 (router, history,
-scheduler, one Haptic Theradrive station in fast simulated time); the patient is the
-moderate stroke arm of seed 004 (eq. 12 with a = 0.25, b = 1 rad, Fig. 7), practising the
-sum-of-sines tracking task in position-adaptive mode, so the stiffness map it learns carries
-from trial to trial.
+scheduler, one Haptic Theradrive station in fast simulated time, and a dashboard); the
+patient is the simulated stroke arm of seed 004 §4.1, practising the sum-of-sines tracking
+task in position-adaptive mode, so the stiffness map it learns carries from trial to trial.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -18,7 +18,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 
 from protocols import PatientRecord, SessionPlan, TrialResult
 
-from .clinic import run_session, running_clinic, write_clinic_file
+from .clinic import free_port, run_session, running_clinic, write_clinic_file
 from .config import load_config
 from .errors import GymError
 from .history import HistoryStore
@@ -26,18 +26,44 @@ from .tables import trial_table
 
 __all__ = ["DEMO_PATIENT", "run_demo"]
 
+
+@dataclass(frozen=True)
+class DashboardPorts:
+    """Loopback ports of the demo's dashboard."""
+
+    grpc: int
+    web: int
+
+    @property
+    def url(self) -> str:
+        """Web viewer address, connected to the dashboard's gRPC server."""
+        proxy = f"rerun%2Bhttp%3A%2F%2F127.0.0.1%3A{self.grpc}%2Fproxy"
+        return f"http://127.0.0.1:{self.web}/?url={proxy}"
+
+
 DEMO_PATIENT = PatientRecord(
     patient_id="demo-stroke-01",
-    name="Simulated moderate stroke (seed 004, Fig. 7)",
+    name="Simulated stroke arm of seed 004 §4.1",
     fugl_meyer=29,
-    simulation={"impairment_a": 0.25, "impairment_b": 1.0},
+    # Eq. 12 with the largest perturbation at +-1 rad (b = 2 rad, phase 1 rad), sized so the
+    # zero-impedance RMS error is near the paper's 0.307 rad (see devices/theradrive/patient.py).
+    simulation={"impairment_a": 0.3, "impairment_b": 2.0, "phase_rad": 1.0},
 )
 
 
 def run_demo(
-    data_dir: Path, *, trials: int, trial_duration_s: float, console: Console
+    data_dir: Path,
+    *,
+    trials: int,
+    trial_duration_s: float,
+    console: Console,
+    dashboard: bool = True,
 ) -> dict[str, Any]:
-    """Run the demo clinic and session; return the summary (also printed as a table)."""
+    """Run the demo clinic and session; return the summary (also printed as a table).
+
+    With `dashboard`, a dashboard process records the session to an .rrd file and serves the
+    web viewer on 127.0.0.1 while the clinic runs.
+    """
     data_dir = data_dir.resolve()
     config_path = write_clinic_file(
         data_dir, name="demo", stations=[("theradrive-1", "theradrive")]
@@ -54,9 +80,16 @@ def run_demo(
         trials=trials,
         trial_duration_s=trial_duration_s,
     )
-    console.print(
-        f"starting the demo clinic in {data_dir} (separate processes, Zenoh on 127.0.0.1)"
-    )
+    console.print(f"starting the demo clinic in {data_dir} (processes over Zenoh on 127.0.0.1)")
+    recording = clinic.data_dir / "recordings" / f"{plan.session_id}.rrd"
+    dashboard_args = None
+    if dashboard:
+        ports = DashboardPorts(grpc=free_port(), web=free_port())
+        dashboard_args = [
+            "--save", str(recording), "--web",
+            "--grpc-port", str(ports.grpc), "--web-port", str(ports.web),
+        ]  # fmt: skip
+        console.print(f"live dashboard: {ports.url}")
     progress = Progress(
         TextColumn("{task.description}"),
         BarColumn(),
@@ -65,7 +98,11 @@ def run_demo(
         console=console,
     )
     with (
-        running_clinic(config_path, on_note=console.print) as (_clinic, client, supervisor),
+        running_clinic(config_path, on_note=console.print, dashboard_args=dashboard_args) as (
+            _clinic,
+            client,
+            supervisor,
+        ),
         progress,
     ):
         bar = progress.add_task(f"session {plan.session_id}", total=trials)
@@ -100,7 +137,10 @@ def run_demo(
         "data_dir": str(clinic.data_dir),
         "history_database": str(clinic.history_path),
         "logs": str(clinic.data_dir / "logs"),
+        "recording": str(recording) if dashboard else None,
     }
     console.print(f"data: {clinic.data_dir}  (history: {clinic.history_path})")
-    console.print(f"see it again: rehab-gym history show {plan.patient_id} -c {config_path}")
+    console.print(f"its history: rehab-gym history show {plan.patient_id} -c {config_path}")
+    if dashboard:
+        console.print(f"replay the session: rehab-gym replay {recording}")
     return summary

@@ -43,11 +43,12 @@ class Outbox:
                 self._db.execute("DELETE FROM outbox WHERE trial_id = ?", (trial_id,)).rowcount > 0
             )
 
-    def pending(self) -> list[tuple[str, bytes]]:
-        """Every unacknowledged result, oldest first."""
+    def pending(self, *, older_than_s: float = 0.0) -> list[tuple[str, bytes]]:
+        """Unacknowledged results queued at least `older_than_s` ago, oldest first."""
         with self._lock:
             return self._db.execute(
-                "SELECT trial_id, payload FROM outbox ORDER BY queued_at"
+                "SELECT trial_id, payload FROM outbox WHERE queued_at <= ? ORDER BY queued_at",
+                (time.time() - older_than_s,),
             ).fetchall()
 
     def __len__(self) -> int:

@@ -238,7 +238,8 @@ class StationRuntime:
             self._publish_status()
         if now - self._last_resend_s >= _RESEND_PERIOD_S:
             self._last_resend_s = now
-            for _trial_id, payload in self._outbox.pending():
+            # Only results the history had a fair chance to acknowledge: no resend storm.
+            for _trial_id, payload in self._outbox.pending(older_than_s=_RESEND_PERIOD_S):
                 self._pub_trial.put(payload)
 
     def _publish_status(self) -> None:

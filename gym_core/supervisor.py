@@ -36,7 +36,11 @@ class ProcessSpec:
 
 
 def clinic_processes(
-    config_path: Path, station_ids: list[str], *, router: bool
+    config_path: Path,
+    station_ids: list[str],
+    *,
+    router: bool,
+    dashboard_args: list[str] | None = None,
 ) -> list[ProcessSpec]:
     """The processes of one clinic, in start order."""
     cfg = ["--config", str(config_path)]
@@ -44,6 +48,8 @@ def clinic_processes(
     specs.append(ProcessSpec("history", ["history", "serve", *cfg]))
     specs.append(ProcessSpec("scheduler", ["scheduler", "run", *cfg]))
     specs += [ProcessSpec(f"station-{sid}", ["station", "run", sid, *cfg]) for sid in station_ids]
+    if dashboard_args is not None:
+        specs.append(ProcessSpec("dashboard", ["dashboard", *cfg, *dashboard_args]))
     return specs
 
 

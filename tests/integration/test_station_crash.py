@@ -24,7 +24,7 @@ pytestmark = [pytest.mark.integration, pytest.mark.timeout(300)]
 PATIENT = PatientRecord(
     patient_id="p-stroke",
     fugl_meyer=29,
-    simulation={"impairment_a": 0.25, "impairment_b": 1.0},
+    simulation={"impairment_a": 0.3, "impairment_b": 2.0, "phase_rad": 1.0},
 )
 
 

@@ -68,7 +68,7 @@ def _start(trial_id: str, duration_s: float = 600.0) -> bytes:
             mode="position_adaptive",
             duration_s=duration_s,
             seed=1,
-            patient={"impairment_a": 0.25, "impairment_b": 1.0},
+            patient={"impairment_a": 0.3, "impairment_b": 2.0, "phase_rad": 1.0},
         )
     )
 

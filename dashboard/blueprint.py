@@ -1,0 +1,97 @@
+"""The dashboard's layout, built in code: a clinic overview tab, then one tab per station."""
+
+from __future__ import annotations
+
+import rerun.blueprint as rrb
+
+from gym_core.config import ClinicConfig, StationConfig
+
+__all__ = ["clinic_blueprint"]
+
+
+def _signals(station: StationConfig, name: str, *channels: str) -> rrb.TimeSeriesView:
+    base = f"stations/{station.id}/signals"
+    return rrb.TimeSeriesView(name=name, origin=base, contents=[f"{base}/{c}" for c in channels])
+
+
+def _theradrive_tab(station: StationConfig) -> rrb.Container:
+    base = f"stations/{station.id}"
+    return rrb.Horizontal(
+        rrb.Vertical(
+            _signals(
+                station, "Crank angle vs target (rad)", "desired_angle_rad", "crank_angle_rad"
+            ),
+            _signals(
+                station,
+                "Patient force vs commanded robot force (N)",
+                "patient_tangential_force_n",
+                "commanded_force_n",
+            ),
+            _signals(
+                station,
+                "Assistance: stiffness at the hand, workspace mean (N m/rad), RMS error 3 s (rad)",
+                "stiffness_at_ee_nm_per_rad",
+                "workspace_mean_stiffness_nm_per_rad",
+                "rms_error_3s_rad",
+            ),
+            row_shares=[2, 2, 2],
+        ),
+        rrb.Vertical(
+            rrb.Spatial3DView(
+                name="Device: crank and patient arm, seen from above",
+                origin=f"{base}/device",
+                eye_controls=rrb.EyeControls3D(
+                    position=(-0.1, -0.05, 1.3), look_target=(-0.1, -0.05, 0.0), eye_up=(0, 1, 0)
+                ),
+                line_grid=False,
+            ),
+            rrb.BarChartView(
+                name="Stiffness map after each trial, by crank angle (deg); N m/rad, < 0 assists",
+                origin=f"{base}/stiffness_map",
+            ),
+            rrb.TextLogView(
+                name="State and safety", origin=base, contents=[f"{base}/state", f"{base}/safety"]
+            ),
+            row_shares=[3, 2, 2],
+        ),
+        column_shares=[3, 2],
+        name=station.id,
+    )
+
+
+def _generic_tab(station: StationConfig) -> rrb.Container:
+    base = f"stations/{station.id}"
+    return rrb.Horizontal(
+        rrb.TimeSeriesView(name="Signals", origin=f"{base}/signals"),
+        rrb.Vertical(
+            rrb.TimeSeriesView(name="Per trial", origin=f"{base}/trials"),
+            rrb.TextLogView(
+                name="State and safety", origin=base, contents=[f"{base}/state", f"{base}/safety"]
+            ),
+        ),
+        name=station.id,
+    )
+
+
+def clinic_blueprint(clinic: ClinicConfig) -> rrb.Blueprint:
+    """Overview first (stations, patients, events, performance per task), then each station."""
+    overview = rrb.Vertical(
+        rrb.Horizontal(
+            rrb.TextDocumentView(name="Clinic: stations and patients", origin="clinic/overview"),
+            rrb.TextLogView(name="Sessions and safety", origin="clinic/events"),
+            column_shares=[3, 2],
+        ),
+        rrb.Horizontal(
+            rrb.TimeSeriesView(
+                name="Performance and difficulty per patient and task (timeline: trial)",
+                origin="patients",
+            ),
+            rrb.TextLogView(name="Schedules", origin="patients"),
+            column_shares=[3, 2],
+        ),
+        name="Clinic overview",
+    )
+    tabs = [
+        _theradrive_tab(s) if s.device == "theradrive" else _generic_tab(s) for s in clinic.stations
+    ]
+    return rrb.Blueprint(rrb.Tabs(overview, *tabs), collapse_panels=True)

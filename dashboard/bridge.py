@@ -1,0 +1,328 @@
+"""Zenoh -> rerun: what the clinic's processes publish, logged for the coordinator's viewer.
+
+Runs in the dashboard's own process, never in a control loop (DESIGN.md §5.10). Telemetry
+publishers drop frames under congestion, so a slow viewer slows nobody but itself. The bridge
+drains FIFO channels from its own thread and logs high-rate signals in columns
+(`send_columns`), decimated to `signal_hz` of device time.
+
+Timelines: `sim_time` is each station's simulated time, continued across its trials (trial k
+starts where trial k-1 ended, as the dashboard saw them); `trial` counts a station's trials.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import rerun as rr
+import zenoh
+
+from gym_core.config import ClinicConfig
+from gym_core.errors import ProtocolError
+from protocols import (
+    ClinicKeys,
+    RejectionCounter,
+    SafetyEvent,
+    SessionEvent,
+    StationStatus,
+    TrialResult,
+    decode,
+    decode_telemetry,
+)
+
+from .scenes import log_device_scene, log_static_scene
+from .styles import series_style
+
+__all__ = ["DashboardBridge"]
+
+log = logging.getLogger(__name__)
+
+_OVERVIEW_PERIOD_S = 0.5
+#: Decimated rows per `send_columns` chunk (one second of device time at 100 Hz).
+_SIGNAL_BATCH_ROWS = 100
+#: ... or whatever is buffered, once it is this old in wall time (the live view lags by it).
+_SIGNAL_FLUSH_S = 0.3
+
+
+@dataclass
+class _StationView:
+    """What the dashboard remembers of one station."""
+
+    device_kind: str = "?"
+    status: StationStatus | None = None
+    trial_id: str = ""
+    time_offset_s: float = 0.0
+    last_time_s: float = 0.0
+    trials: int = 0
+    last_state: str = ""
+    channels: tuple[str, ...] = ()
+    pending_times: list[np.ndarray] = field(default_factory=list)
+    pending_rows: list[np.ndarray] = field(default_factory=list)
+    pending_since_s: float = 0.0
+
+
+@dataclass
+class _PatientView:
+    trials: int = 0
+    last_task: str = ""
+    per_task: dict[str, int] = field(default_factory=dict)
+
+
+class DashboardBridge:
+    """Subscribes to one clinic and logs it into the current rerun recording."""
+
+    def __init__(
+        self,
+        clinic: ClinicConfig,
+        session: zenoh.Session,
+        *,
+        signal_hz: float = 100.0,
+        recording: rr.RecordingStream | None = None,
+    ) -> None:
+        self._keys = keys = ClinicKeys(clinic.name)
+        self._rec = recording
+        self._signal_hz = signal_hz
+        self.rejections = RejectionCounter()
+        self._stations: dict[str, _StationView] = {
+            s.id: _StationView(device_kind=s.device) for s in clinic.stations
+        }
+        self._patients: dict[str, _PatientView] = {}
+        self._last_overview_s = 0.0
+        fifo = zenoh.handlers.FifoChannel
+        self._subs = {
+            "status": session.declare_subscriber(keys.station("*", "status"), fifo(1024)),
+            "telemetry": session.declare_subscriber(keys.station("*", "telemetry"), fifo(4096)),
+            "trial": session.declare_subscriber(keys.station("*", "trial"), fifo(1024)),
+            "event": session.declare_subscriber(keys.station("*", "event"), fifo(1024)),
+            "session": session.declare_subscriber(keys.session_events, fifo(1024)),
+        }
+        self._handlers = {
+            "status": self._on_status,
+            "telemetry": self._on_telemetry,
+            "trial": self._on_trial,
+            "event": self._on_safety,
+            "session": self._on_session,
+        }
+        self._token = session.liveliness().declare_token(keys.alive("dashboard", "main"))
+        self.frames_logged = 0
+
+    def serve(self, stop: threading.Event) -> None:
+        """Drain and log until `stop` is set."""
+        while not stop.is_set():
+            if not self.poll():
+                time.sleep(0.005)
+        for station_id, view in self._stations.items():
+            self._flush_signals(view, station_id)
+        self._log_overview(force=True)
+
+    def poll(self) -> bool:
+        """Log whatever is waiting; True if anything was."""
+        busy = False
+        for name, sub in self._subs.items():
+            while (sample := sub.try_recv()) is not None:
+                busy = True
+                try:
+                    self._handlers[name](sample)
+                except ProtocolError as err:
+                    self.rejections.reject(name, err)
+        now = time.monotonic()
+        for station_id, view in self._stations.items():
+            if view.pending_rows and now - view.pending_since_s > _SIGNAL_FLUSH_S:
+                self._flush_signals(view, station_id)
+        self._log_overview()
+        return busy
+
+    # -- per message kind -------------------------------------------------------------------
+
+    def _view(self, station_id: str) -> _StationView:
+        return self._stations.setdefault(station_id, _StationView())
+
+    def _on_status(self, sample: zenoh.Sample) -> None:
+        status = decode(sample.payload.to_bytes(), StationStatus)
+        view = self._view(status.station_id)
+        view.status, view.device_kind = status, status.device_kind
+        if status.state != view.last_state:
+            view.last_state = status.state
+            self._set_time(view)
+            rr.log(
+                f"stations/{status.station_id}/state",
+                rr.TextLog(f"{status.state} {status.trial_id or ''}", level=_LEVELS[status.state]),
+                recording=self._rec,
+            )
+
+    def _on_telemetry(self, sample: zenoh.Sample) -> None:
+        header, rows = decode_telemetry(sample.payload.to_bytes())
+        view = self._view(header.station_id)
+        if header.trial_id != view.trial_id:
+            self._flush_signals(view, header.station_id)
+            view.trial_id = header.trial_id
+            view.time_offset_s = view.last_time_s
+            if header.channels != view.channels:
+                view.channels = header.channels
+                self._log_series_styles(view, header.station_id)
+        step = max(1, round(1.0 / (self._signal_hz * header.period_s)))
+        first = (-round(header.t0_s / header.period_s)) % step
+        picked = rows[first::step]
+        view.last_time_s = float(view.time_offset_s + header.t0_s + len(rows) * header.period_s)
+        if not len(picked):
+            return
+        ticks = np.arange(first, len(rows), step)
+        if not view.pending_rows:
+            view.pending_since_s = time.monotonic()
+        view.pending_times.append(view.time_offset_s + header.t0_s + ticks * header.period_s)
+        view.pending_rows.append(picked)
+        if sum(len(t) for t in view.pending_times) >= _SIGNAL_BATCH_ROWS:
+            self._flush_signals(view, header.station_id)
+        log_device_scene(view.device_kind, header, picked[-1], header.station_id, self._rec)
+        self.frames_logged += 1
+
+    def _log_series_styles(self, view: _StationView, station_id: str) -> None:
+        """Colours and names of each signal (static), and the device's fixed scenery."""
+        for channel in view.channels:
+            color, name = series_style(channel)
+            rr.log(
+                f"stations/{station_id}/signals/{channel}",
+                rr.SeriesLines(colors=[color], names=[name]),
+                static=True,
+                recording=self._rec,
+            )
+        log_static_scene(view.device_kind, station_id, self._rec)
+
+    def _flush_signals(self, view: _StationView, station_id: str) -> None:
+        """One `send_columns` per channel for everything buffered (few, large chunks)."""
+        if not view.pending_rows:
+            return
+        times = np.concatenate(view.pending_times)
+        rows = np.concatenate(view.pending_rows)
+        view.pending_times.clear()
+        view.pending_rows.clear()
+        index = [rr.TimeColumn("sim_time", duration=times)]
+        base = f"stations/{station_id}/signals"
+        for column, channel in enumerate(view.channels):
+            if channel == "time_s":
+                continue  # the timeline already is the time
+            rr.send_columns(
+                f"{base}/{channel}",
+                indexes=index,
+                columns=rr.Scalars.columns(scalars=rows[:, column]),
+                recording=self._rec,
+            )
+
+    def _on_trial(self, sample: zenoh.Sample) -> None:
+        result = decode(sample.payload.to_bytes(), TrialResult)
+        view = self._view(result.station_id)
+        view.trials += 1
+        patient = self._patients.setdefault(result.patient_id, _PatientView())
+        patient.trials += 1
+        patient.last_task = result.task
+        patient.per_task[result.task] = patient.per_task.get(result.task, 0) + 1
+        rr.set_time("trial", sequence=view.trials, recording=self._rec)
+        self._set_time(view)
+        for name, value in result.metrics.items():
+            if not name.startswith("loop_"):
+                rr.log(
+                    f"stations/{result.station_id}/trials/{name}",
+                    rr.Scalars(value),
+                    recording=self._rec,
+                )
+        rr.set_time("trial", sequence=patient.trials, recording=self._rec)
+        task_path = f"patients/{result.patient_id}/{result.task}"
+        rr.log(f"{task_path}/difficulty", rr.Scalars(result.difficulty), recording=self._rec)
+        for name in _PERFORMANCE_METRICS:
+            if name in result.metrics:
+                rr.log(f"{task_path}/{name}", rr.Scalars(result.metrics[name]), recording=self._rec)
+        rr.log(
+            f"patients/{result.patient_id}/schedule",
+            rr.TextLog(
+                f"{result.trial_id} on {result.station_id}: {result.task} ({result.mode}), "
+                f"difficulty {result.difficulty:g}, {result.status}",
+                level="INFO" if result.status == "completed" else "WARN",
+            ),
+            recording=self._rec,
+        )
+        self._log_learned_state(result)
+
+    def _log_learned_state(self, result: TrialResult) -> None:
+        nodes = result.learned_state.get("stiffness_nodes_nm_per_rad")
+        if nodes:
+            # The Theradrive's 17-region assist/resist map (seed 004 §2.4.1), after the trial.
+            values = np.asarray(nodes, dtype=np.float64)
+            # Nodes 1/16 revolution apart, centred on the vertical crank (0 rad).
+            angles_deg = np.linspace(-180.0, 180.0, values.size)
+            rr.log(
+                f"stations/{result.station_id}/stiffness_map",
+                rr.BarChart(values, abscissa=angles_deg, color=[200, 90, 60]),
+                recording=self._rec,
+            )
+
+    def _on_safety(self, sample: zenoh.Sample) -> None:
+        event = decode(sample.payload.to_bytes(), SafetyEvent)
+        self._set_time(self._view(event.station_id))
+        rr.log(
+            f"stations/{event.station_id}/safety",
+            rr.TextLog(f"{event.reason} (trial {event.trial_id}) {event.detail}", level="WARN"),
+            recording=self._rec,
+        )
+        rr.log(
+            "clinic/events",
+            rr.TextLog(f"SAFETY {event.station_id}: {event.reason}", level="WARN"),
+            recording=self._rec,
+        )
+
+    def _on_session(self, sample: zenoh.Sample) -> None:
+        event = decode(sample.payload.to_bytes(), SessionEvent)
+        level = "WARN" if event.event in ("interrupted", "abandoned") else "INFO"
+        rr.log(
+            "clinic/events",
+            rr.TextLog(
+                f"session {event.session_id} ({event.patient_id}): {event.event} "
+                f"{event.trials_done}/{event.trials_planned} {event.detail}",
+                level=level,
+            ),
+            recording=self._rec,
+        )
+
+    def _set_time(self, view: _StationView) -> None:
+        rr.set_time("sim_time", duration=view.last_time_s, recording=self._rec)
+
+    def _log_overview(self, *, force: bool = False) -> None:
+        now = time.monotonic()
+        if not force and now - self._last_overview_s < _OVERVIEW_PERIOD_S:
+            return
+        self._last_overview_s = now
+        rows = ["| station | device | state | patient | task | difficulty | trials | health |"]
+        rows.append("| --- | --- | --- | --- | --- | --- | --- | --- |")
+        for sid, view in sorted(self._stations.items()):
+            s = view.status
+            if s is None:
+                rows.append(f"| {sid} | {view.device_kind} | offline | | | | {view.trials} | |")
+                continue
+            health = (
+                f"{s.loop_overruns} overruns, {s.rejected_messages} rejected, "
+                f"{s.pending_results} unacked"
+            )
+            difficulty = "" if s.difficulty is None else f"{s.difficulty:g}"
+            rows.append(
+                f"| {sid} | {s.device_kind} | {s.state} | {s.patient_id or ''} | {s.task or ''} "
+                f"| {difficulty} | {view.trials} | {health} |"
+            )
+        rows += [
+            "",
+            "| patient | trials | last task | trials per task |",
+            "| --- | --- | --- | --- |",
+        ]
+        for pid, patient in sorted(self._patients.items()):
+            per_task = ", ".join(f"{t}: {n}" for t, n in sorted(patient.per_task.items()))
+            rows.append(f"| {pid} | {patient.trials} | {patient.last_task} | {per_task} |")
+        rr.log(
+            "clinic/overview",
+            rr.TextDocument("\n".join(rows), media_type=rr.MediaType.MARKDOWN),
+            recording=self._rec,
+        )
+
+
+_LEVELS = {"idle": "INFO", "running": "INFO", "safe": "WARN", "estop": "ERROR"}
+_PERFORMANCE_METRICS = ("rms_error_rad", "rms_error_m", "performance", "success")
