@@ -16,6 +16,7 @@ from pathlib import Path
 import rerun as rr
 
 from gym_core.bus import open_session
+from gym_core.clinic import viewer_url
 from gym_core.config import ClinicConfig
 
 from .blueprint import clinic_blueprint
@@ -42,8 +43,7 @@ class DashboardOptions:
 
 def web_viewer_url(options: DashboardOptions) -> str:
     """The address to open in a browser for `--web`."""
-    grpc = f"rerun%2Bhttp%3A%2F%2F127.0.0.1%3A{options.grpc_port}%2Fproxy"
-    return f"http://127.0.0.1:{options.web_port}/?url={grpc}"
+    return viewer_url(grpc_port=options.grpc_port, web_port=options.web_port)
 
 
 def _sinks(options: DashboardOptions) -> list[object]:
@@ -80,5 +80,7 @@ def run_dashboard(clinic: ClinicConfig, options: DashboardOptions, stop: threadi
     with open_session(clinic.bus, wait_s=30.0) as session:
         bridge = DashboardBridge(clinic, session, signal_hz=options.signal_hz)
         bridge.serve(stop)
-    rr.flush()
+    recording = rr.get_global_data_recording()
+    if recording is not None:
+        recording.flush(timeout_sec=10.0)
     rr.disconnect()

@@ -16,7 +16,11 @@ from .base import StationDriver
 __all__ = ["DRIVERS", "make_driver", "run_station"]
 
 #: Device kind -> "module:class" of its driver (imported on demand: MuJoCo loads slowly).
-DRIVERS = {"theradrive": "devices.theradrive.driver:TheradriveDriver"}
+DRIVERS = {
+    "theradrive": "devices.theradrive.driver:TheradriveDriver",
+    "pneu_wrex": "devices.pneu_wrex.station:PneuWrexDriver",
+    "adapt_wrist": "devices.adapt_wrist.driver:AdaptWristDriver",
+}
 
 
 def make_driver(device_kind: str) -> StationDriver:

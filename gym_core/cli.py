@@ -268,12 +268,24 @@ def replay(
     ] = False,
 ) -> None:
     """Replay a saved session recording in the rerun viewer."""
+    import shutil
     import subprocess
+
+    from .clinic import free_port, viewer_url
 
     if not recording.is_file():
         raise GymError(f"{recording}: no such recording")
-    args = ["--web-viewer", "--bind", "127.0.0.1"] if web else []
-    subprocess.run([sys.executable, "-m", "rerun", *args, str(recording)], check=False)
+    search = os.pathsep.join([str(Path(sys.executable).parent), os.environ.get("PATH", "")])
+    viewer = shutil.which("rerun", path=search)
+    if viewer is None:
+        raise GymError("the rerun viewer is not installed (it comes with rerun-sdk)")
+    args: list[str] = []
+    if web:
+        grpc, web_port = free_port(), free_port()
+        args = ["--web-viewer", "--bind", "127.0.0.1", "--port", str(grpc)]
+        args += ["--web-viewer-port", str(web_port)]
+        console.print(f"replay: {viewer_url(grpc_port=grpc, web_port=web_port)}  (Ctrl-C stops)")
+    subprocess.run([viewer, *args, str(recording)], check=False)
 
 
 # -- sessions, demo, experiments --------------------------------------------------------------
@@ -337,24 +349,62 @@ def demo(
         print(json.dumps(summary, indent=2))
 
 
-@experiment_app.command("theradrive")
-def experiment_theradrive(
-    out: Annotated[Path, typer.Option(help="Folder for report.json and the plots.")],
-    seed: Annotated[int, typer.Option(min=0, help="Random seed (trajectory phases).")] = 0,
-) -> None:
-    """Reproduce seed 004's simulation study (Haptic Theradrive, §4.1)."""
-    from devices.theradrive.experiment import run_theradrive_experiment
+def _run_experiment(name: str, runner: str, out: Path, seed: int) -> None:
+    """Run `module:function` of a paper reproduction with a progress bar, print its metrics."""
+    import importlib
 
     from .progress import progress_reporter
 
+    module_name, function_name = runner.split(":")
+    run = getattr(importlib.import_module(module_name), function_name)
     with progress_reporter(err_console) as report:
-        result = run_theradrive_experiment(out, seed=seed, progress=report)
-    table = Table(
-        "metric", "value", "paper", title=f"seed 004 reproduction ({out / 'report.json'})"
-    )
-    for name, metric in result["metrics"].items():
-        table.add_row(name, _fmt(metric["value"]), _fmt(metric["paper"]))
+        result = run(out, seed=seed, progress=report)
+    table = Table("metric", "value", "paper", title=f"{name} ({out / 'report.json'})")
+    for metric_name, metric in result["metrics"].items():
+        table.add_row(metric_name, _fmt(metric["value"]), _fmt(metric["paper"]))
     console.print(table)
+
+
+OutOpt = Annotated[Path, typer.Option(help="Folder for report.json and the plots.")]
+SeedOpt = Annotated[int, typer.Option(min=0, help="Random seed.")]
+
+
+@experiment_app.command("theradrive")
+def experiment_theradrive(out: OutOpt, seed: SeedOpt = 0) -> None:
+    """Reproduce seed 004's simulation study (Haptic Theradrive, §4.1)."""
+    _run_experiment(
+        "seed 004 reproduction",
+        "devices.theradrive.experiment:run_theradrive_experiment",
+        out,
+        seed,
+    )
+
+
+@experiment_app.command("pneu-wrex")
+def experiment_pneu_wrex(out: OutOpt, seed: SeedOpt = 0) -> None:
+    """Reproduce seed 002 (Pneu-WREX assist-as-needed) on a simulated cohort, FM 10-60."""
+    _run_experiment(
+        "seed 002 reproduction",
+        "devices.pneu_wrex.experiments:run_pneu_wrex_experiment",
+        out,
+        seed,
+    )
+
+
+@experiment_app.command("rosati")
+def experiment_rosati(out: OutOpt, seed: SeedOpt = 0) -> None:
+    """Reproduce seed 001 (single-a, multiple-a and time-based controllers, Fig. 5-8)."""
+    _run_experiment(
+        "seed 001 reproduction", "devices.pneu_wrex.rosati:run_rosati_experiment", out, seed
+    )
+
+
+@experiment_app.command("adapt")
+def experiment_adapt(out: OutOpt, seed: SeedOpt = 0) -> None:
+    """Reproduce seed 000 (ADAPT task models, rendering, and the 180-trial protocol)."""
+    _run_experiment(
+        "seed 000 reproduction", "devices.adapt_wrist.experiment:run_adapt_experiment", out, seed
+    )
 
 
 def _fmt(value: object) -> str:

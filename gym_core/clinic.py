@@ -20,9 +20,22 @@ from .config import ClinicConfig, load_config
 from .errors import ConfigError, GymError, TransportError
 from .supervisor import Supervisor, clinic_processes
 
-__all__ = ["SessionOutcome", "free_port", "run_session", "running_clinic", "write_clinic_file"]
+__all__ = [
+    "SessionOutcome",
+    "free_port",
+    "run_session",
+    "running_clinic",
+    "viewer_url",
+    "write_clinic_file",
+]
 
-_STARTUP_S = 60.0
+_STARTUP_S = 120.0
+
+
+def viewer_url(*, grpc_port: int, web_port: int) -> str:
+    """Address of rerun's web viewer on 127.0.0.1, connected to its gRPC server there."""
+    proxy = f"rerun%2Bhttp%3A%2F%2F127.0.0.1%3A{grpc_port}%2Fproxy"
+    return f"http://127.0.0.1:{web_port}/?url={proxy}"
 
 
 def free_port() -> int:

@@ -34,7 +34,7 @@ __all__ = [
 Ident = Annotated[str, StringConstraints(pattern=r"^[A-Za-z0-9][A-Za-z0-9_.\-]{0,63}$")]
 Endpoint = Annotated[str, StringConstraints(pattern=r"^(tcp|udp|tls|quic)/[^\s]+:\d{1,5}$")]
 
-DeviceKind = Literal["theradrive"]
+DeviceKind = Literal["theradrive", "pneu_wrex", "adapt_wrist"]
 
 
 class _Section(BaseModel):

@@ -8,7 +8,6 @@ task in position-adaptive mode, so the stiffness map it learns carries from tria
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -18,27 +17,13 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 
 from protocols import PatientRecord, SessionPlan, TrialResult
 
-from .clinic import free_port, run_session, running_clinic, write_clinic_file
+from .clinic import free_port, run_session, running_clinic, viewer_url, write_clinic_file
 from .config import load_config
 from .errors import GymError
 from .history import HistoryStore
 from .tables import trial_table
 
 __all__ = ["DEMO_PATIENT", "run_demo"]
-
-
-@dataclass(frozen=True)
-class DashboardPorts:
-    """Loopback ports of the demo's dashboard."""
-
-    grpc: int
-    web: int
-
-    @property
-    def url(self) -> str:
-        """Web viewer address, connected to the dashboard's gRPC server."""
-        proxy = f"rerun%2Bhttp%3A%2F%2F127.0.0.1%3A{self.grpc}%2Fproxy"
-        return f"http://127.0.0.1:{self.web}/?url={proxy}"
 
 
 DEMO_PATIENT = PatientRecord(
@@ -84,12 +69,11 @@ def run_demo(
     recording = clinic.data_dir / "recordings" / f"{plan.session_id}.rrd"
     dashboard_args = None
     if dashboard:
-        ports = DashboardPorts(grpc=free_port(), web=free_port())
+        grpc, web = free_port(), free_port()
         dashboard_args = [
-            "--save", str(recording), "--web",
-            "--grpc-port", str(ports.grpc), "--web-port", str(ports.web),
+            "--save", str(recording), "--web", "--grpc-port", str(grpc), "--web-port", str(web),
         ]  # fmt: skip
-        console.print(f"live dashboard: {ports.url}")
+        console.print(f"live dashboard: {viewer_url(grpc_port=grpc, web_port=web)}")
     progress = Progress(
         TextColumn("{task.description}"),
         BarColumn(),

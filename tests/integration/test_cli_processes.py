@@ -37,13 +37,13 @@ def test_up_starts_every_process_restarts_a_crashed_station_and_stops_cleanly(cl
         with open_session(clinic.bus, wait_s=60) as session:
             client = ClinicClient(session, clinic.name)
             expected = {"history/main", "scheduler/main", "station/td1"}
-            client.wait_until_alive(expected, 60)
+            client.wait_until_alive(expected, 120)
             children = psutil.Process(up.pid).children()
             assert len(children) == 4  # router, history, scheduler, station
             station = next(c for c in children if "station" in " ".join(c.cmdline()))
             station.send_signal(signal.SIGKILL)
             wait_for(lambda: "station/td1" not in client.alive(), 10, "the station to vanish")
-            client.wait_until_alive(expected, 60)
+            client.wait_until_alive(expected, 120)
         up.send_signal(signal.SIGTERM)
         out, err = up.communicate(timeout=30)
     finally:

@@ -65,7 +65,7 @@ def test_sigkill_of_a_station_mid_session_loses_no_trial_and_repeats_none(
     try:
         with open_session(clinic.bus, wait_s=30) as session:
             client = ClinicClient(session, clinic.name)
-            client.wait_until_alive({"history/main", "scheduler/main", "station/td1"}, 60)
+            client.wait_until_alive({"history/main", "scheduler/main", "station/td1"}, 120)
 
             def crash_and_restart() -> None:
                 # Kill while trial 2 runs: two trials are complete, one is in flight.

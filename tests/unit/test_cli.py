@@ -27,6 +27,11 @@ COMMANDS = [
     ["patients", "show"],
     ["session", "run"],
     ["experiment", "theradrive"],
+    ["experiment", "pneu-wrex"],
+    ["experiment", "rosati"],
+    ["experiment", "adapt"],
+    ["dashboard"],
+    ["replay"],
 ]
 
 
