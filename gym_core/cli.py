@@ -161,9 +161,9 @@ def patients_add(
         name=name,
         fugl_meyer=fugl_meyer,
         simulation={
-            "impairment_a": impairment_a,
-            "impairment_b": impairment_b,
-            "phase_rad": impairment_phase,
+            "theradrive.impairment_a": impairment_a,
+            "theradrive.impairment_b": impairment_b,
+            "theradrive.phase_rad": impairment_phase,
         },
     )
     with HistoryStore(load_config(config).history_path) as store:

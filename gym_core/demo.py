@@ -23,16 +23,23 @@ from .errors import GymError
 from .history import HistoryStore
 from .tables import trial_table
 
-__all__ = ["DEMO_PATIENT", "run_demo"]
+__all__ = ["DEMO_PATIENT", "THERADRIVE_STROKE_ARM", "run_demo"]
 
+
+#: The stroke arm of seed 004 §4.1 as devices/theradrive reproduces it: eq. 12 with its largest
+#: perturbation at +-1 rad (b = 2 rad, phase 1 rad), sized so that the zero-impedance RMS error is
+#: near the paper's 0.307 rad. Keys are "<device kind>.<parameter>" (scheduler.link.device_patient).
+THERADRIVE_STROKE_ARM = {
+    "theradrive.impairment_a": 0.3,
+    "theradrive.impairment_b": 2.0,
+    "theradrive.phase_rad": 1.0,
+}
 
 DEMO_PATIENT = PatientRecord(
     patient_id="demo-stroke-01",
     name="Simulated stroke arm of seed 004 §4.1",
     fugl_meyer=29,
-    # Eq. 12 with the largest perturbation at +-1 rad (b = 2 rad, phase 1 rad), sized so the
-    # zero-impedance RMS error is near the paper's 0.307 rad (see devices/theradrive/patient.py).
-    simulation={"impairment_a": 0.3, "impairment_b": 2.0, "phase_rad": 1.0},
+    simulation=THERADRIVE_STROKE_ARM,
 )
 
 

@@ -1,7 +1,9 @@
 """A station's durable outbox: a trial result is on disk before it is on the bus.
 
-Results stay in the outbox (SQLite, WAL, synchronous=FULL) until the history service
-acknowledges them, and are resent until then, across restarts of the station (DESIGN.md §3).
+Results stay pending (SQLite, WAL, synchronous=FULL) until the history service acknowledges
+them, and are resent until then, across restarts of the station (DESIGN.md §3). Acknowledged
+results are kept, so a command that names a trial this station already ran is answered with
+its result instead of running the patient through it again.
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ __all__ = ["Outbox"]
 
 
 class Outbox:
-    """Pending trial results of one station, keyed by trial id."""
+    """Trial results of one station, keyed by trial id."""
 
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
@@ -24,8 +26,9 @@ class Outbox:
         self._db.execute("PRAGMA journal_mode=WAL")
         self._db.execute("PRAGMA synchronous=FULL")
         self._db.execute(
-            "CREATE TABLE IF NOT EXISTS outbox ("
-            " trial_id TEXT PRIMARY KEY, payload BLOB NOT NULL, queued_at REAL NOT NULL)"
+            "CREATE TABLE IF NOT EXISTS results ("
+            " trial_id TEXT PRIMARY KEY, payload BLOB NOT NULL, queued_at REAL NOT NULL,"
+            " acknowledged INTEGER NOT NULL DEFAULT 0)"
         )
         self._lock = threading.Lock()
 
@@ -33,29 +36,46 @@ class Outbox:
         """Queue a result durably (the same trial id twice keeps the first)."""
         with self._lock:
             self._db.execute(
-                "INSERT OR IGNORE INTO outbox VALUES (?, ?, ?)", (trial_id, payload, time.time())
+                "INSERT OR IGNORE INTO results VALUES (?, ?, ?, 0)",
+                (trial_id, payload, time.time()),
             )
 
     def acknowledge(self, trial_id: str) -> bool:
-        """Forget an acknowledged result; False if it was not pending."""
+        """Mark a result as stored by the history; False if it was not pending."""
         with self._lock:
             return (
-                self._db.execute("DELETE FROM outbox WHERE trial_id = ?", (trial_id,)).rowcount > 0
+                self._db.execute(
+                    "UPDATE results SET acknowledged = 1 WHERE trial_id = ? AND acknowledged = 0",
+                    (trial_id,),
+                ).rowcount
+                > 0
             )
 
     def pending(self, *, older_than_s: float = 0.0) -> list[tuple[str, bytes]]:
         """Unacknowledged results queued at least `older_than_s` ago, oldest first."""
         with self._lock:
             return self._db.execute(
-                "SELECT trial_id, payload FROM outbox WHERE queued_at <= ? ORDER BY queued_at",
+                "SELECT trial_id, payload FROM results WHERE acknowledged = 0 AND queued_at <= ?"
+                " ORDER BY queued_at",
                 (time.time() - older_than_s,),
             ).fetchall()
 
-    def __len__(self) -> int:
+    def result(self, trial_id: str) -> bytes | None:
+        """The result this station filed for `trial_id`, acknowledged or not."""
         with self._lock:
-            return self._db.execute("SELECT COUNT(*) FROM outbox").fetchone()[0]
+            row = self._db.execute(
+                "SELECT payload FROM results WHERE trial_id = ?", (trial_id,)
+            ).fetchone()
+        return row[0] if row else None
+
+    def __len__(self) -> int:
+        """How many results still wait for an acknowledgement."""
+        with self._lock:
+            return self._db.execute(
+                "SELECT COUNT(*) FROM results WHERE acknowledged = 0"
+            ).fetchone()[0]
 
     def close(self) -> None:
-        """Close the file; pending results stay in it."""
+        """Close the file; every result stays in it."""
         with self._lock:
             self._db.close()

@@ -161,6 +161,10 @@ class StationRuntime:
                 return CommandReply(accepted=False, reason="e-stop engaged")
             if self._current is not None and self._current.trial_id == command.trial_id:
                 return CommandReply(accepted=True, reason="already running")
+            if (done := self._outbox.result(command.trial_id)) is not None:
+                # Ran before (the asker missed the result): send it again, never rerun it.
+                self._pub_trial.put(done)
+                return CommandReply(accepted=True, reason="already done")
             if self._current is not None or self._commands:
                 return CommandReply(accepted=False, reason="busy")
             if command.task not in self._driver.tasks():
@@ -417,6 +421,8 @@ class StationRuntime:
             trial_id=command.trial_id,
             session_id=command.session_id,
             trial_index=command.trial_index,
+            phase=command.phase,
+            session_index=command.session_index,
             patient_id=command.patient_id,
             station_id=self._station.id,
             device_kind=self._driver.device_kind,

@@ -14,13 +14,18 @@ from pydantic import BaseModel, ConfigDict, Field, StringConstraints
 __all__ = [
     "SCHEMA_VERSION",
     "AbortTrial",
+    "ClinicSessionPlan",
+    "ClinicSessionRequest",
     "CommandReply",
     "EStop",
     "HistoryQuery",
     "Message",
     "PatientHistory",
     "PatientRecord",
+    "PatientSchedule",
+    "PauseRequest",
     "SafetyEvent",
+    "ScheduleEntry",
     "SessionEvent",
     "SessionPlan",
     "SessionReply",
@@ -35,6 +40,10 @@ SCHEMA_VERSION = 1
 
 #: Identifiers become Zenoh key chunks and file names: no "/", "*", "$" or spaces.
 Ident = Annotated[str, StringConstraints(pattern=r"^[A-Za-z0-9][A-Za-z0-9_.\-]{0,63}$")]
+
+
+#: A trial's part in an adaptive session: "" outside one (a fixed block).
+Phase = Literal["", "pretest", "practice", "posttest"]
 
 
 class Message(BaseModel):
@@ -81,6 +90,9 @@ class StartTrial(Message):
     seed: int = Field(ge=0)
     patient: dict[str, float] = Field(default_factory=dict)
     learned_state: dict[str, Any] | None = None
+    #: Where the trial sits in an adaptive schedule (seed 000 §IV); carried into the result.
+    phase: Phase = ""
+    session_index: int = Field(default=0, ge=0)
 
 
 class AbortTrial(Message):
@@ -109,6 +121,8 @@ class TrialResult(Message):
     trial_id: Ident
     session_id: Ident
     trial_index: int = Field(ge=0)
+    phase: Phase = ""
+    session_index: int = Field(default=0, ge=0)
     patient_id: Ident
     station_id: Ident
     device_kind: str
@@ -229,3 +243,69 @@ class SessionReply(Message):
     accepted: bool
     reason: str = ""
     trials_already_done: int = 0
+
+
+class ClinicSessionPlan(Message):
+    """Several patients on several stations, scheduled adaptively (seed 000 §III-A, §IV).
+
+    `tasks` names entries of the scheduler's task bank ("adapt_wrist/jar", ...; empty: every
+    task the listed stations offer). A session is a pre-test, practice allocated by eq. 14 and
+    a post-test; `overrides` are the therapist's (pinned or excluded tasks, difficulty caps),
+    validated by the scheduler.
+    """
+
+    kind: Literal["clinic_session_plan"] = "clinic_session_plan"
+    session_id: Ident
+    session_index: int = Field(default=0, ge=0)
+    patients: tuple[Ident, ...] = Field(min_length=1)
+    stations: tuple[Ident, ...] = Field(min_length=1)
+    tasks: tuple[str, ...] = ()
+    practice_trials: int = Field(default=12, ge=1, le=1000)
+    test_trials: int = Field(default=2, ge=0, le=50)
+    interleave: Literal["random", "blocked"] = "random"
+    trial_duration_s: float | None = Field(default=None, gt=0.0, le=3600.0)
+    overrides: dict[str, Any] = Field(default_factory=dict)
+    seed: int = Field(default=0, ge=0)
+
+
+class ClinicSessionRequest(Message):
+    """Coordinator -> scheduler: start (or resume) a clinic session."""
+
+    kind: Literal["clinic_session_request"] = "clinic_session_request"
+    plan: ClinicSessionPlan
+
+
+class PauseRequest(Message):
+    """Coordinator -> scheduler: pause or resume one patient of a running clinic session."""
+
+    kind: Literal["pause_request"] = "pause_request"
+    session_id: Ident
+    patient_id: Ident
+    paused: bool
+
+
+ScheduleStatus = Literal["planned", "running", "done", "aborted"]
+
+
+class ScheduleEntry(BaseModel):
+    """One trial of a patient's schedule and how far it got."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+    index: int
+    task: str
+    phase: Phase
+    status: ScheduleStatus
+    station_id: str | None = None
+    difficulty: float | None = None
+    trial_id: str | None = None
+
+
+class PatientSchedule(Message):
+    """Scheduler -> all (`patient/<pid>/schedule`): a patient's current schedule."""
+
+    kind: Literal["patient_schedule"] = "patient_schedule"
+    session_id: Ident
+    patient_id: Ident
+    paused: bool = False
+    entries: tuple[ScheduleEntry, ...]
+    at: str

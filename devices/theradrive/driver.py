@@ -46,9 +46,10 @@ class PatientInput(BaseModel):
 
     model_config = ConfigDict(frozen=True, extra="ignore")
 
-    impairment_a: float = Field(ge=0.0, lt=1.0)
-    impairment_b: float = Field(gt=0.0)
-    phase_rad: float = 0.0
+    # Defaults: a healthy arm (a = 0); b and the phase then do not matter.
+    impairment_a: float = Field(default=0.0, ge=0.0, lt=1.0)
+    impairment_b: float = Field(default=2.0, gt=0.0)
+    phase_rad: float = 1.0
 
 
 class TheradriveDriver(StationDriver):

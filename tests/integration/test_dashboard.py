@@ -13,6 +13,7 @@ import pytest
 from gym_core.bus import open_session
 from gym_core.client import ClinicClient
 from gym_core.clinic import free_port, run_session
+from gym_core.demo import THERADRIVE_STROKE_ARM
 from gym_core.history import HistoryStore
 from protocols import PatientRecord, SessionPlan
 
@@ -20,9 +21,7 @@ from .procs import ClinicProcesses
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(300)]
 
-PATIENT = PatientRecord(
-    patient_id="p-dash", simulation={"impairment_a": 0.3, "impairment_b": 2.0, "phase_rad": 1.0}
-)
+PATIENT = PatientRecord(patient_id="p-dash", simulation=THERADRIVE_STROKE_ARM)
 PLAN = SessionPlan(
     session_id="s-dash",
     patient_id="p-dash",

@@ -14,6 +14,7 @@ import pytest
 from gym_core.bus import open_session
 from gym_core.client import ClinicClient
 from gym_core.clinic import run_session
+from gym_core.demo import THERADRIVE_STROKE_ARM
 from gym_core.history import HistoryStore
 from protocols import PatientRecord, SessionEvent, SessionPlan, TrialResult
 
@@ -24,7 +25,7 @@ pytestmark = [pytest.mark.integration, pytest.mark.timeout(300)]
 PATIENT = PatientRecord(
     patient_id="p-stroke",
     fugl_meyer=29,
-    simulation={"impairment_a": 0.3, "impairment_b": 2.0, "phase_rad": 1.0},
+    simulation=THERADRIVE_STROKE_ARM,
 )
 
 

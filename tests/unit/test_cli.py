@@ -52,7 +52,7 @@ def test_patients_add_list_show_round_trip(clinic_file):
     assert [p["patient_id"] for p in json.loads(listed.output)] == ["p01"]
     shown = runner.invoke(app, ["patients", "show", "p01", "--json", *cfg])
     record = json.loads(shown.output)
-    assert record["fugl_meyer"] == 29 and record["simulation"]["impairment_a"] == 0.25
+    assert record["fugl_meyer"] == 29 and record["simulation"]["theradrive.impairment_a"] == 0.25
 
 
 def _cli(*args: str) -> subprocess.CompletedProcess[str]:

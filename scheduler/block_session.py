@@ -1,0 +1,87 @@
+"""A fixed block of trials: one patient, one station, one task, mode and difficulty.
+
+Progress comes from the patient history, so a restart resumes where the last run stopped. A
+trial interrupted by a station crash is re-sent under the same trial id (nothing was stored
+for it); one that the station aborted and filed is retried under a new id (`BlockSchedule`).
+"""
+
+from __future__ import annotations
+
+import logging
+
+from gym_core.config import ClinicConfig
+from protocols import SessionPlan, StartTrial, TrialResult
+
+from .link import StationLink, device_patient
+from .schedule import BlockSchedule
+
+__all__ = ["run_block_session"]
+
+log = logging.getLogger(__name__)
+
+
+def run_block_session(link: StationLink, clinic: ClinicConfig, plan: SessionPlan) -> bool:
+    """Run `plan` to its end; True if it completed, False if abandoned (or stopped)."""
+    history = link.history(plan.patient_id)
+    if history.patient is None:
+        link.publish_event(plan.session_id, plan.patient_id, "abandoned", detail="unknown patient")
+        return False
+    device = clinic.station(plan.station_id).device
+    patient = device_patient(history.patient, device)
+    schedule = BlockSchedule(plan)
+    trials = {t.trial_id: t for t in history.trials if t.session_id == plan.session_id}
+    event = "resumed" if trials else "started"
+    link.publish_event(plan.session_id, plan.patient_id, event, **_progress(schedule, trials, plan))
+    learned = history.learned_state.get(device)
+    while (spec := schedule.next_trial(trials)) is not None:
+        command = StartTrial(
+            session_id=plan.session_id,
+            trial_id=spec.trial_id,
+            trial_index=spec.index,
+            patient_id=plan.patient_id,
+            task=spec.task,
+            mode=spec.mode,
+            difficulty=spec.difficulty,
+            duration_s=spec.duration_s,
+            seed=spec.seed,
+            patient=patient,
+            learned_state=learned,
+        )
+        result = _run_until_done(link, clinic, plan, command)
+        if result is None:
+            return False
+        trials[result.trial_id] = result
+        if result.status == "completed" and result.learned_state:
+            learned = result.learned_state
+    link.publish_event(
+        plan.session_id, plan.patient_id, "completed", **_progress(schedule, trials, plan)
+    )
+    return True
+
+
+def _progress(schedule: BlockSchedule, trials: dict[str, TrialResult], plan: SessionPlan) -> dict:
+    return {"trials_done": len(schedule.completed(trials)), "trials_planned": plan.trials}
+
+
+def _run_until_done(
+    link: StationLink, clinic: ClinicConfig, plan: SessionPlan, command: StartTrial
+) -> TrialResult | None:
+    """One trial, across station crashes; None once the station stays away or we stop."""
+    sid, pid = plan.session_id, plan.patient_id
+    while not link.stopping.is_set():
+        if not link.wait_for_station(plan.station_id, clinic.scheduler.station_wait_s):
+            link.publish_event(
+                sid, pid, "abandoned", detail=f"station {plan.station_id} did not come back"
+            )
+            return None
+        result = link.run_trial(
+            plan.station_id,
+            command,
+            on_started=lambda: link.publish_event(
+                sid, pid, "trial_started", trials_done=command.trial_index, detail=command.trial_id
+            ),
+        )
+        if result is not None:
+            return result
+        link.publish_event(sid, pid, "interrupted", detail=f"station {plan.station_id} lost")
+    return None

@@ -1,0 +1,320 @@
+"""A clinic session: several patients rotating through several stations, scheduled adaptively.
+
+Each patient's session is ADAPT's (seed 000 §IV): a pre-test, practice trials allocated over
+the tasks by eq. 14 and at difficulties set by eq. 15, and a post-test, over a task bank that
+spans every station's tasks (`scheduler.task_bank`). The runner assigns free, alive stations
+to patients who are not on another station and not paused, taking each patient's next trials
+in plan order (looking a few trials ahead, so a patient whose next task's station is taken
+practises elsewhere meanwhile). A station that drops out keeps its trial pending until it is
+back; other stations go on.
+
+Everything is recomputed from the patient history (plan, difficulty, what is done), so a
+scheduler restarted after a crash resumes the session without losing or repeating a trial.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import threading
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from gym_core.config import ClinicConfig
+from gym_core.errors import ConfigError, GymError
+from gym_core.runtime import utc_now
+from protocols import (
+    ClinicSessionPlan,
+    PatientRecord,
+    PatientSchedule,
+    ScheduleEntry,
+    StartTrial,
+    TrialResult,
+)
+
+from .adaptive import PlannedTrial, TrialRecord, next_difficulty, plan_session
+from .link import StationLink, device_patient
+from .schedule import RETRYABLE_ABORTS
+from .task_bank import DEFAULT_TASK_BANK, TaskSpec, TherapistOverrides
+
+__all__ = ["ClinicSessionRunner", "session_tasks"]
+
+log = logging.getLogger(__name__)
+
+#: How many of a patient's next planned trials may be taken out of order to use a free station.
+_LOOKAHEAD = 3
+
+
+def session_tasks(plan: ClinicSessionPlan, clinic: ClinicConfig) -> tuple[TaskSpec, ...]:
+    """The bank entries this session schedules: the stations' devices, narrowed by `tasks`."""
+    devices = {clinic.station(sid).device for sid in plan.stations}
+    specs = [s for s in DEFAULT_TASK_BANK if s.device_kind in devices]
+    if plan.tasks:
+        known = {s.name: s for s in specs}
+        missing = [t for t in plan.tasks if t not in known]
+        if missing:
+            raise ConfigError(f"tasks: {missing} not offered by stations {plan.stations}; "
+                              f"offered: {sorted(known)}")  # fmt: skip
+        specs = [known[t] for t in plan.tasks]
+    if plan.trial_duration_s is not None:
+        specs = [s.model_copy(update={"trial_duration_s": plan.trial_duration_s}) for s in specs]
+    return tuple(specs)
+
+
+@dataclass
+class _Patient:
+    record: PatientRecord
+    results: dict[str, TrialResult]
+    learned: dict[str, dict]
+    paused: bool = False
+    station: str | None = None
+    running_index: int | None = None
+    difficulty: dict[int, float] = field(default_factory=dict)
+
+
+class ClinicSessionRunner:
+    """Runs one clinic session until every patient has done it (or it is abandoned)."""
+
+    def __init__(self, link: StationLink, clinic: ClinicConfig, plan: ClinicSessionPlan) -> None:
+        self._link = link
+        self._clinic = clinic
+        self.plan = plan
+        self._specs = {s.name: s for s in session_tasks(plan, clinic)}
+        overrides = {"session_trials": plan.practice_trials, **plan.overrides}
+        try:
+            self._overrides = TherapistOverrides.model_validate(overrides)
+        except ValueError as err:
+            raise ConfigError(f"overrides: {err}") from None
+        self._device = {sid: clinic.station(sid).device for sid in plan.stations}
+        self._patients: dict[str, _Patient] = {}
+        self._busy_stations: set[str] = set()
+        self._next_patient = 0
+
+    def set_paused(self, patient_id: str, paused: bool) -> bool:
+        """Pause or resume a patient (a running trial finishes); False if not in the session."""
+        with self._link.changed:
+            patient = self._patients.get(patient_id)
+            if patient is None:
+                return False
+            patient.paused = paused
+            self._link.changed.notify_all()
+        self._publish_schedule(patient_id)
+        return True
+
+    def schedule(self, patient_id: str) -> PatientSchedule | None:
+        """The patient's schedule as it stands."""
+        with self._link.changed:
+            if patient_id not in self._patients:
+                return None
+            return self._schedule(patient_id)
+
+    # -- the loop ---------------------------------------------------------------------------
+
+    def run(self) -> bool:
+        """Assign stations until every patient is done; True if the session completed."""
+        for pid in self.plan.patients:
+            history = self._link.history(pid)
+            if history.patient is None:
+                raise GymError(f"patient {pid!r} is not registered")
+            results = {t.trial_id: t for t in history.trials}
+            self._patients[pid] = _Patient(history.patient, results, dict(history.learned_state))
+            had = any(t.session_id == self.plan.session_id for t in history.trials)
+            self._link.publish_event(self.plan.session_id, pid, "resumed" if had else "started")
+            self._publish_schedule(pid)
+        idle_since = time.monotonic()
+        while not self._link.stopping.is_set():
+            with self._link.changed:
+                if all(self._finished(pid) for pid in self._patients):
+                    break
+                started = self._assign()
+                if started or self._busy_stations:
+                    idle_since = time.monotonic()
+                elif time.monotonic() - idle_since > self._clinic.scheduler.station_wait_s:
+                    self._abandon("no station could run the remaining trials")
+                    return False
+                self._link.changed.wait(timeout=0.5)
+        if self._link.stopping.is_set():
+            return False
+        for pid in self._patients:
+            self._link.publish_event(self.plan.session_id, pid, "completed", **self._progress(pid))
+        return True
+
+    def _abandon(self, why: str) -> None:
+        for pid in self._patients:
+            self._link.publish_event(self.plan.session_id, pid, "abandoned", detail=why)
+
+    def _assign(self) -> int:
+        """Give each free, alive station a waiting patient's trial (lock held)."""
+        started = 0
+        order = list(self._patients)
+        for sid in self.plan.stations:
+            if sid in self._busy_stations or not self._link.alive(sid):
+                continue
+            for k in range(len(order)):
+                pid = order[(self._next_patient + k) % len(order)]
+                trial = self._candidate(pid, self._device[sid])
+                if trial is not None:
+                    self._next_patient = (self._next_patient + k + 1) % len(order)
+                    self._start(pid, sid, trial)
+                    started += 1
+                    break
+        return started
+
+    def _candidate(self, pid: str, device_kind: str) -> PlannedTrial | None:
+        patient = self._patients[pid]
+        if patient.paused or patient.station is not None:
+            return None
+        pending = [t for t in self._plan(pid) if t.index not in self._settled(pid)]
+        for trial in pending[:_LOOKAHEAD]:
+            if self._specs[trial.task].device_kind == device_kind:
+                return trial
+        return None
+
+    # -- one trial --------------------------------------------------------------------------
+
+    def _start(self, pid: str, sid: str, trial: PlannedTrial) -> None:
+        patient = self._patients[pid]
+        spec = self._specs[trial.task]
+        difficulty = next_difficulty(spec, self._records(pid), self._overrides, phase=trial.phase)
+        patient.station, patient.running_index = sid, trial.index
+        patient.difficulty[trial.index] = difficulty
+        self._busy_stations.add(sid)
+        command = StartTrial(
+            session_id=self.plan.session_id,
+            trial_id=self._trial_id(pid, trial.index),
+            trial_index=trial.index,
+            patient_id=pid,
+            task=spec.task,
+            mode=spec.mode if trial.phase == "practice" else spec.test_mode,
+            difficulty=difficulty,
+            duration_s=spec.trial_duration_s,
+            seed=_seed(self.plan.seed, pid, trial.index),
+            patient=device_patient(patient.record, spec.device_kind),
+            learned_state=patient.learned.get(spec.device_kind),
+            phase=trial.phase,
+            session_index=self.plan.session_index,
+        )
+        threading.Thread(target=self._run, args=(pid, sid, command), daemon=True).start()
+
+    def _run(self, pid: str, sid: str, command: StartTrial) -> None:
+        self._publish_schedule(pid)
+        try:
+            result = self._link.run_trial(sid, command)
+        except GymError as err:
+            log.error("trial %s on %s: %s", command.trial_id, sid, err)
+            result = None
+        with self._link.changed:
+            patient = self._patients[pid]
+            patient.station, patient.running_index = None, None
+            self._busy_stations.discard(sid)
+            if result is not None:
+                patient.results[result.trial_id] = result
+                if result.status == "completed" and result.learned_state:
+                    patient.learned[result.device_kind] = result.learned_state
+            else:
+                self._link.publish_event(
+                    self.plan.session_id, pid, "interrupted", detail=f"station {sid} lost"
+                )
+            self._link.changed.notify_all()
+        self._publish_schedule(pid)
+
+    # -- what the record says ---------------------------------------------------------------
+
+    def _session_results(self, pid: str) -> list[TrialResult]:
+        return [
+            t for t in self._patients[pid].results.values() if t.session_id == self.plan.session_id
+        ]
+
+    def _settled(self, pid: str) -> set[int]:
+        return {t.trial_index for t in self._session_results(pid) if _settles(t)}
+
+    def _records(self, pid: str) -> list[TrialRecord]:
+        """Every adaptive trial of the patient on record, oldest first, as eq. 14-15 read it."""
+        results = sorted(self._patients[pid].results.values(), key=lambda t: t.ended_at)
+        return [
+            TrialRecord(
+                task=f"{t.device_kind}/{t.task}",
+                phase=t.phase,
+                session_index=t.session_index,
+                difficulty=t.difficulty,
+                metrics=t.metrics if t.status == "completed" else {},
+            )
+            for t in results
+            if t.phase and _settles(t)
+        ]
+
+    def _plan(self, pid: str) -> list[PlannedTrial]:
+        return plan_session(
+            tuple(self._specs.values()),
+            self._records(pid),
+            self._overrides,
+            session_index=self.plan.session_index,
+            rng=np.random.default_rng(_seed(self.plan.seed, pid, 0)),
+            interleave=self.plan.interleave,
+            test_trials=self.plan.test_trials,
+        )
+
+    def _finished(self, pid: str) -> bool:
+        plan = self._plan(pid)
+        complete = any(t.phase == "posttest" for t in plan) or (
+            self.plan.test_trials == 0 and any(t.phase == "practice" for t in plan)
+        )
+        return complete and self._settled(pid) >= {t.index for t in plan}
+
+    def _trial_id(self, pid: str, index: int) -> str:
+        attempts = sum(1 for t in self._session_results(pid) if t.trial_index == index)
+        base = f"{self.plan.session_id}-{pid}-{index:03d}"
+        return base if attempts == 0 else f"{base}-r{attempts}"
+
+    def _progress(self, pid: str) -> dict[str, int]:
+        return {"trials_done": len(self._settled(pid)), "trials_planned": len(self._plan(pid))}
+
+    def _schedule(self, pid: str) -> PatientSchedule:
+        patient = self._patients[pid]
+        by_index = {t.trial_index: t for t in self._session_results(pid)}
+        settled = self._settled(pid)
+        entries = []
+        for trial in self._plan(pid):
+            result = by_index.get(trial.index)
+            if trial.index == patient.running_index:
+                status, station = "running", patient.station
+            elif trial.index in settled and result is not None:
+                status = "done" if result.status == "completed" else "aborted"
+                station = result.station_id
+            else:
+                status, station = "planned", None
+            entries.append(
+                ScheduleEntry(
+                    index=trial.index,
+                    task=trial.task,
+                    phase=trial.phase,
+                    status=status,
+                    station_id=station,
+                    difficulty=result.difficulty if result else patient.difficulty.get(trial.index),
+                    trial_id=result.trial_id if result else None,
+                )
+            )
+        return PatientSchedule(
+            session_id=self.plan.session_id,
+            patient_id=pid,
+            paused=patient.paused,
+            entries=tuple(entries),
+            at=utc_now(),
+        )
+
+    def _publish_schedule(self, pid: str) -> None:
+        with self._link.changed:
+            schedule = self._schedule(pid)
+        self._link.publish_schedule(schedule)
+
+
+def _settles(result: TrialResult) -> bool:
+    return result.status == "completed" or not result.abort_reason.startswith(RETRYABLE_ABORTS)
+
+
+def _seed(session_seed: int, patient_id: str, index: int) -> int:
+    """A stable seed per patient and trial (Python's hash() changes between processes)."""
+    digest = hashlib.sha256(f"{session_seed}/{patient_id}/{index}".encode()).digest()
+    return int.from_bytes(digest[:4], "little")
