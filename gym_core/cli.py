@@ -19,7 +19,7 @@ from rich.table import Table
 
 from .config import load_config
 from .errors import GymError
-from .tables import trial_table
+from .tables import schedule_table, status_table, trial_table
 
 __all__ = ["app", "main"]
 
@@ -41,6 +41,8 @@ session_app = typer.Typer(help="Run patient sessions on a running clinic.", no_a
 experiment_app = typer.Typer(
     help="Paper reproductions (fast simulated time).", no_args_is_help=True
 )
+schedule_app = typer.Typer(help="Patients' adaptive schedules.", no_args_is_help=True)
+clinic_app = typer.Typer(help="The running clinic at a glance.", no_args_is_help=True)
 for _sub, _name in [
     (router_app, "router"),
     (history_app, "history"),
@@ -49,6 +51,8 @@ for _sub, _name in [
     (patients_app, "patients"),
     (session_app, "session"),
     (experiment_app, "experiment"),
+    (schedule_app, "schedule"),
+    (clinic_app, "clinic"),
 ]:
     app.add_typer(_sub, name=_name)
 
@@ -315,6 +319,92 @@ def session_run(
         print(json.dumps([t.model_dump() for t in outcome.trials], indent=2))
     else:
         console.print(trial_table(outcome.trials, title=f"session {session_plan.session_id}"))
+    if outcome.final is None or outcome.final.event != "completed":
+        detail = outcome.final.detail if outcome.final else "timed out"
+        raise GymError(f"session {session_plan.session_id} did not complete: {detail}")
+
+
+@session_app.command("pause")
+def session_pause(
+    session_id: str,
+    patient_id: str,
+    resume: Annotated[bool, typer.Option("--resume", help="Resume instead of pausing.")] = False,
+    config: ConfigOpt = Path("clinic.toml"),
+) -> None:
+    """Pause a patient of a running clinic session (their running trial finishes first)."""
+    from .bus import open_session
+    from .client import ClinicClient
+
+    clinic = load_config(config)
+    with open_session(clinic.bus) as zsession:
+        reply = ClinicClient(zsession, clinic.name).pause(session_id, patient_id, paused=not resume)
+    if not reply.accepted:
+        raise GymError(reply.reason)
+    console.print(f"{patient_id} {'resumed' if resume else 'paused'} in {session_id}")
+
+
+@schedule_app.command("show")
+def schedule_show(
+    patient_id: str, config: ConfigOpt = Path("clinic.toml"), as_json: JsonOpt = False
+) -> None:
+    """A patient's current schedule in a running clinic session: task, station, difficulty."""
+    from .bus import open_session
+    from .client import ClinicClient
+
+    clinic = load_config(config)
+    with open_session(clinic.bus) as zsession:
+        schedule = ClinicClient(zsession, clinic.name).schedule(patient_id)
+    if as_json:
+        print(schedule.model_dump_json(indent=2))
+        return
+    console.print(schedule_table(schedule))
+
+
+@clinic_app.command("status")
+def clinic_status(config: ConfigOpt = Path("clinic.toml"), as_json: JsonOpt = False) -> None:
+    """Every station: its state, patient, task and difficulty, and its health."""
+    from .bus import open_session
+    from .client import ClinicClient
+
+    clinic = load_config(config)
+    with open_session(clinic.bus) as zsession:
+        client = ClinicClient(zsession, clinic.name)
+        alive = client.alive()
+        statuses = client.station_statuses()
+    if as_json:
+        stations = {sid: s.model_dump() for sid, s in statuses.items()}
+        print(json.dumps({"alive": sorted(alive), "stations": stations}, indent=2))
+        return
+    console.print(status_table(clinic, statuses, alive))
+
+
+@history_app.command("export")
+def history_export(
+    patient_id: str,
+    fmt: Annotated[
+        str, typer.Option("--format", help="csv (trials) or json (everything).")
+    ] = "csv",
+    out: Annotated[Path | None, typer.Option(help="Write here instead of stdout.")] = None,
+    config: ConfigOpt = Path("clinic.toml"),
+) -> None:
+    """Export a patient's history from the running clinic's history service."""
+    from .bus import open_session
+    from .client import ClinicClient
+    from .export import history_csv, history_json
+
+    if fmt not in ("csv", "json"):
+        raise GymError(f"--format must be csv or json, got {fmt!r}")
+    clinic = load_config(config)
+    with open_session(clinic.bus) as zsession:
+        history = ClinicClient(zsession, clinic.name).history(patient_id)
+    if history.patient is None:
+        raise GymError(f"no patient {patient_id!r} in the history of clinic {clinic.name!r}")
+    text = history_csv(history) if fmt == "csv" else history_json(history)
+    if out is None:
+        sys.stdout.write(text)
+    else:
+        out.write_text(text)
+        console.print(f"{len(history.trials)} trial(s) of {patient_id} written to {out}")
 
 
 @app.command()
@@ -396,6 +486,14 @@ def experiment_rosati(out: OutOpt, seed: SeedOpt = 0) -> None:
     """Reproduce seed 001 (single-a, multiple-a and time-based controllers, Fig. 5-8)."""
     _run_experiment(
         "seed 001 reproduction", "devices.pneu_wrex.rosati:run_rosati_experiment", out, seed
+    )
+
+
+@experiment_app.command("schedules")
+def experiment_schedules(out: OutOpt, seed: SeedOpt = 0) -> None:
+    """Adaptive (eq. 14-15 of seed 000) vs fixed random scheduling on a simulated cohort."""
+    _run_experiment(
+        "adaptive vs random schedules", "scheduler.experiment:run_schedules_experiment", out, seed
     )
 
 

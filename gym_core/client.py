@@ -14,18 +14,23 @@ import zenoh
 
 from protocols import (
     ClinicKeys,
+    ClinicSessionPlan,
+    ClinicSessionRequest,
     HistoryQuery,
     PatientHistory,
+    PatientSchedule,
+    PauseRequest,
     SessionEvent,
     SessionPlan,
     SessionReply,
     SessionRequest,
+    StationStatus,
     TrialResult,
     decode,
     encode,
 )
 
-from .errors import ProtocolError, TransportError
+from .errors import GymError, ProtocolError, TransportError
 
 __all__ = ["ClinicClient", "SessionFollower"]
 
@@ -60,6 +65,22 @@ class ClinicClient:
                 )
             time.sleep(0.1)
 
+    def station_statuses(self, *, listen_s: float = 1.0) -> dict[str, StationStatus]:
+        """The latest status of every station heard within `listen_s` (they report at 4 Hz)."""
+        heard: dict[str, StationStatus] = {}
+
+        def _status(sample: zenoh.Sample) -> None:
+            try:
+                status = decode(sample.payload.to_bytes(), StationStatus)
+            except ProtocolError:
+                return
+            heard[status.station_id] = status
+
+        sub = self._session.declare_subscriber(self.keys.station("*", "status"), _status)
+        time.sleep(listen_s)
+        sub.undeclare()
+        return dict(sorted(heard.items()))
+
     def history(self, patient_id: str, *, session_id: str | None = None) -> PatientHistory:
         """Ask the history service for one patient's history."""
         key = self.keys.patient(patient_id, "history")
@@ -70,9 +91,27 @@ class ClinicClient:
             raise ProtocolError(f"history service refused: {reply.err.payload.to_string()}")
         raise TransportError("the history service did not answer (is the clinic running?)")
 
-    def submit(self, plan: SessionPlan) -> SessionReply:
-        """Hand a session plan to the scheduler."""
-        payload = encode(SessionRequest(plan=plan))
+    def submit(self, plan: SessionPlan | ClinicSessionPlan) -> SessionReply:
+        """Hand a session plan (a fixed block or a clinic session) to the scheduler."""
+        if isinstance(plan, ClinicSessionPlan):
+            return self._ask_scheduler(encode(ClinicSessionRequest(plan=plan)))
+        return self._ask_scheduler(encode(SessionRequest(plan=plan)))
+
+    def pause(self, session_id: str, patient_id: str, *, paused: bool) -> SessionReply:
+        """Pause (or resume) one patient of a running clinic session."""
+        request = PauseRequest(session_id=session_id, patient_id=patient_id, paused=paused)
+        return self._ask_scheduler(encode(request))
+
+    def schedule(self, patient_id: str) -> PatientSchedule:
+        """A patient's current schedule, from the scheduler."""
+        key = self.keys.patient(patient_id, "schedule")
+        for reply in self._session.get(key, timeout=_QUERY_TIMEOUT_S):
+            if reply.ok is not None:
+                return decode(reply.ok.payload.to_bytes(), PatientSchedule)
+            raise GymError(reply.err.payload.to_string())
+        raise TransportError("the scheduler did not answer (is the clinic running?)")
+
+    def _ask_scheduler(self, payload: bytes) -> SessionReply:
         for reply in self._session.get(
             self.keys.sessions, payload=payload, timeout=_QUERY_TIMEOUT_S
         ):
@@ -83,12 +122,13 @@ class ClinicClient:
     def follow(
         self,
         session_id: str,
+        patients: set[str],
         *,
         on_trial: Callable[[TrialResult], None],
         on_event: Callable[[SessionEvent], None],
     ) -> SessionFollower:
         """Subscribe to one session's trials and events (call before submitting it)."""
-        return SessionFollower(self._session, self.keys, session_id, on_trial, on_event)
+        return SessionFollower(self._session, self.keys, session_id, patients, on_trial, on_event)
 
 
 class SessionFollower:
@@ -99,13 +139,16 @@ class SessionFollower:
         session: zenoh.Session,
         keys: ClinicKeys,
         session_id: str,
+        patients: set[str],
         on_trial: Callable[[TrialResult], None],
         on_event: Callable[[SessionEvent], None],
     ) -> None:
         self._session_id = session_id
+        self._patients = set(patients)
         self._on_trial = on_trial
         self._on_event = on_event
-        self._final: SessionEvent | None = None
+        #: The final event ("completed" or "abandoned") of each patient, as they arrive.
+        self.finals: dict[str, SessionEvent] = {}
         self._seen: set[str] = set()
         self._ended = threading.Event()
         self._handles = [
@@ -132,13 +175,19 @@ class SessionFollower:
             return
         self._on_event(event)
         if event.event in ("completed", "abandoned"):
-            self._final = event
-            self._ended.set()
+            self.finals[event.patient_id] = event
+            if self._patients <= set(self.finals):
+                self._ended.set()
 
     def wait(self, timeout_s: float) -> SessionEvent | None:
-        """The final event ("completed" or "abandoned"), or None if not yet after `timeout_s`."""
-        self._ended.wait(timeout_s)
-        return self._final
+        """Once every patient's session ended: an "abandoned" event if any, else a "completed".
+
+        None if not yet after `timeout_s`.
+        """
+        if not self._ended.wait(timeout_s):
+            return None
+        finals = list(self.finals.values())
+        return next((e for e in finals if e.event == "abandoned"), finals[-1])
 
     def close(self) -> None:
         """Stop following."""

@@ -12,7 +12,7 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-from protocols import PatientHistory, SessionEvent, SessionPlan, TrialResult
+from protocols import ClinicSessionPlan, PatientHistory, SessionEvent, SessionPlan, TrialResult
 
 from .bus import open_session
 from .client import ClinicClient
@@ -25,6 +25,7 @@ __all__ = [
     "free_port",
     "run_session",
     "running_clinic",
+    "session_patients",
     "viewer_url",
     "write_clinic_file",
 ]
@@ -108,17 +109,31 @@ def running_clinic(
 
 
 class SessionOutcome:
-    """What a finished (or abandoned) session left in the history."""
+    """What a finished (or abandoned) session left in the histories of its patients."""
 
-    def __init__(self, final: SessionEvent | None, history: PatientHistory, session_id: str):
+    def __init__(
+        self, final: SessionEvent | None, histories: dict[str, PatientHistory], session_id: str
+    ) -> None:
         self.final = final
-        self.history = history
-        self.trials = [t for t in history.trials if t.session_id == session_id]
+        self.histories = histories
+        self.trials = [
+            t for h in histories.values() for t in h.trials if t.session_id == session_id
+        ]
+
+    @property
+    def history(self) -> PatientHistory:
+        """The (first) patient's history."""
+        return next(iter(self.histories.values()))
+
+
+def session_patients(plan: SessionPlan | ClinicSessionPlan) -> list[str]:
+    """The patients a plan is for."""
+    return list(plan.patients) if isinstance(plan, ClinicSessionPlan) else [plan.patient_id]
 
 
 def run_session(
     client: ClinicClient,
-    plan: SessionPlan,
+    plan: SessionPlan | ClinicSessionPlan,
     *,
     supervisor: Supervisor | None = None,
     on_trial: Callable[[TrialResult], None] = lambda _r: None,
@@ -126,7 +141,8 @@ def run_session(
     timeout_s: float = 3600.0,
 ) -> SessionOutcome:
     """Submit `plan` and wait for its end, restarting crashed clinic processes meanwhile."""
-    follower = client.follow(plan.session_id, on_trial=on_trial, on_event=on_event)
+    patients = session_patients(plan)
+    follower = client.follow(plan.session_id, set(patients), on_trial=on_trial, on_event=on_event)
     try:
         reply = client.submit(plan)
         if not reply.accepted:
@@ -137,4 +153,5 @@ def run_session(
                 supervisor.check()
     finally:
         follower.close()
-    return SessionOutcome(final, client.history(plan.patient_id), plan.session_id)
+    histories = {pid: client.history(pid) for pid in patients}
+    return SessionOutcome(final, histories, plan.session_id)

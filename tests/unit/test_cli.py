@@ -30,8 +30,13 @@ COMMANDS = [
     ["experiment", "pneu-wrex"],
     ["experiment", "rosati"],
     ["experiment", "adapt"],
+    ["experiment", "schedules"],
     ["dashboard"],
     ["replay"],
+    ["session", "pause"],
+    ["schedule", "show"],
+    ["clinic", "status"],
+    ["history", "export"],
 ]
 
 
