@@ -59,6 +59,83 @@ def _theradrive_tab(station: StationConfig) -> rrb.Container:
     )
 
 
+#: The last 20 s of device time stay drawn: a trail of the state over the model surface.
+_TRAIL = rrb.VisibleTimeRange(
+    "sim_time",
+    start=rrb.TimeRangeBoundary.cursor_relative(seconds=-20.0),
+    end=rrb.TimeRangeBoundary.cursor_relative(),
+)
+
+
+def _state_log(base: str) -> rrb.TextLogView:
+    return rrb.TextLogView(
+        name="State and safety", origin=base, contents=[f"{base}/state", f"{base}/safety"]
+    )
+
+
+def _pneu_wrex_tab(station: StationConfig) -> rrb.Container:
+    base = f"stations/{station.id}"
+    return rrb.Horizontal(
+        rrb.Vertical(
+            _signals(station, "Hand vs target, x and z (m)", "xd_m", "x_m", "zd_m", "z_m"),
+            _signals(
+                station,
+                "Vertical force: commanded, delivered, patient's own (N)",
+                "fz_cmd_n",
+                "fz_n",
+                "human_fz_n",
+            ),
+            rrb.TimeSeriesView(
+                name="Per trial: assistance (% arm weight), error", origin=f"{base}/trials"
+            ),
+        ),
+        rrb.Vertical(
+            rrb.Spatial3DView(name="Hand and target (shoulder frame)", origin=f"{base}/device"),
+            rrb.TensorView(
+                name="Assistance field: vertical RBF amplitudes (N)",
+                origin=f"{base}/assistance_field_z_n",
+            ),
+            _state_log(base),
+        ),
+        column_shares=[3, 2],
+        name=station.id,
+    )
+
+
+def _adapt_wrist_tab(station: StationConfig) -> rrb.Container:
+    base = f"stations/{station.id}"
+    return rrb.Horizontal(
+        rrb.Vertical(
+            _signals(
+                station,
+                "Tool angle vs the task model's trajectory (rad)",
+                "desired_angle_rad",
+                "roll_rad",
+            ),
+            _signals(
+                station,
+                "Patient: hand torque (N m), push force (N)",
+                "hand_torque_nm",
+                "push_force_n",
+            ),
+            rrb.TimeSeriesView(
+                name="Difficulty per task (eq. 15 of seed 000)", origin=f"{base}/difficulty"
+            ),
+        ),
+        rrb.Vertical(
+            rrb.Spatial3DView(
+                name="Live state on the task model: angle, velocity, torque (Fig. 8-9)",
+                origin=f"{base}/model_trajectory",
+                time_ranges=_TRAIL,
+            ),
+            rrb.Spatial3DView(name="Wrist and tool", origin=f"{base}/device"),
+            _state_log(base),
+        ),
+        column_shares=[3, 2],
+        name=station.id,
+    )
+
+
 def _generic_tab(station: StationConfig) -> rrb.Container:
     base = f"stations/{station.id}"
     return rrb.Horizontal(
@@ -71,6 +148,13 @@ def _generic_tab(station: StationConfig) -> rrb.Container:
         ),
         name=station.id,
     )
+
+
+_TABS = {
+    "theradrive": _theradrive_tab,
+    "pneu_wrex": _pneu_wrex_tab,
+    "adapt_wrist": _adapt_wrist_tab,
+}
 
 
 def clinic_blueprint(clinic: ClinicConfig) -> rrb.Blueprint:
@@ -91,7 +175,5 @@ def clinic_blueprint(clinic: ClinicConfig) -> rrb.Blueprint:
         ),
         name="Clinic overview",
     )
-    tabs = [
-        _theradrive_tab(s) if s.device == "theradrive" else _generic_tab(s) for s in clinic.stations
-    ]
+    tabs = [_TABS.get(s.device, _generic_tab)(s) for s in clinic.stations]
     return rrb.Blueprint(rrb.Tabs(overview, *tabs), collapse_panels=True)

@@ -246,6 +246,19 @@ class DashboardBridge:
         self._log_learned_state(result)
 
     def _log_learned_state(self, result: TrialResult) -> None:
+        base = f"stations/{result.station_id}"
+        amplitudes = result.learned_state.get("spatial_single")
+        if amplitudes is not None and np.size(amplitudes) == _WREX_PARAMETERS:
+            # Pneu-WREX: the vertical RBF amplitudes (N) of eq. 2 of seed 002 on the 8 x 5 x 3
+            # grid, i.e. the assistance field Y a-hat at the grid nodes.
+            vertical = np.asarray(amplitudes, dtype=np.float64).reshape(3, 8, 5, 3)[2]
+            rr.log(
+                f"{base}/assistance_field_z_n",
+                rr.Tensor(vertical, dim_names=["x", "y", "z"]),
+                recording=self._rec,
+            )
+        for task, difficulty in result.learned_state.get("difficulty", {}).items():
+            rr.log(f"{base}/difficulty/{task}", rr.Scalars(float(difficulty)), recording=self._rec)
         nodes = result.learned_state.get("stiffness_nodes_nm_per_rad")
         if nodes:
             # The Theradrive's 17-region assist/resist map (seed 004 §2.4.1), after the trial.
@@ -324,5 +337,7 @@ class DashboardBridge:
         )
 
 
+#: 3 axes x 360 RBFs (8 x 5 x 3 grid) of the Pneu-WREX controller.
+_WREX_PARAMETERS = 3 * 360
 _LEVELS = {"idle": "INFO", "running": "INFO", "safe": "WARN", "estop": "ERROR"}
 _PERFORMANCE_METRICS = ("rms_error_rad", "rms_error_m", "performance", "success")

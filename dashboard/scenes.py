@@ -90,7 +90,66 @@ def _theradrive_static(base: str, rec) -> None:  # type: ignore[no-untyped-def]
     )
 
 
-_SCENES: dict[str, Callable[..., None]] = {"theradrive": _theradrive}
+def _channel(header: TelemetryHeader, row: np.ndarray, *names: str) -> list[float] | None:
+    """The values of `names` in a row, or None if the device does not send them all."""
+    if not all(n in header.channels for n in names):
+        return None
+    return [float(row[header.channels.index(n)]) for n in names]
+
+
+def _pneu_wrex(header: TelemetryHeader, row: np.ndarray, base: str, rec) -> None:  # type: ignore[no-untyped-def]
+    """Hand and target in the shoulder frame of seed 002 Fig. 3; the line is shoulder-hand."""
+    hand = _channel(header, row, "x_m", "y_m", "z_m")
+    target = _channel(header, row, "xd_m", "yd_m", "zd_m")
+    if hand is None:
+        return
+    rr.log(
+        f"{base}/arm",
+        rr.LineStrips3D([[[0, 0, 0], hand]], radii=0.012, colors=[225, 170, 120]),
+        recording=rec,
+    )
+    rr.log(f"{base}/hand", rr.Points3D([hand], radii=0.02, colors=[30, 110, 220]), recording=rec)
+    if target is not None:
+        rr.log(
+            f"{base}/target",
+            rr.Points3D([target], radii=0.0125, colors=[40, 200, 80]),
+            recording=rec,
+        )
+
+
+def _adapt_wrist(header: TelemetryHeader, row: np.ndarray, base: str, rec) -> None:  # type: ignore[no-untyped-def]
+    """The tool on the wrist: its axis rolled by the task angle, at the lift's height.
+
+    Beside it, the live (angle, velocity, torque) state: it runs over the learned task model's
+    surface (Fig. 8-9 of seed 000), so its trail shows that surface being rendered.
+    """
+    state = _channel(header, row, "lift_m", "roll_rad", "roll_velocity_rad_s", "hand_torque_nm")
+    if state is None:
+        return
+    lift, roll, velocity, torque = state
+    handle = [0.08 * np.cos(roll), 0.08 * np.sin(roll), lift]
+    rr.log(
+        f"{base}/tool",
+        rr.LineStrips3D([[[0, 0, lift], handle]], radii=0.01, colors=[200, 90, 60]),
+        recording=rec,
+    )
+    rr.log(
+        f"{base}/column",
+        rr.LineStrips3D([[[0, 0, 0], [0, 0, lift]]], radii=0.015, colors=[120, 120, 120]),
+        recording=rec,
+    )
+    rr.log(
+        f"stations/{base.split('/')[1]}/model_trajectory",
+        rr.Points3D([[roll, velocity, torque]], radii=0.01, colors=[30, 110, 220]),
+        recording=rec,
+    )
+
+
+_SCENES: dict[str, Callable[..., None]] = {
+    "theradrive": _theradrive,
+    "pneu_wrex": _pneu_wrex,
+    "adapt_wrist": _adapt_wrist,
+}
 _STATIC_SCENES: dict[str, Callable[..., None]] = {"theradrive": _theradrive_static}
 
 

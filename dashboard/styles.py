@@ -17,6 +17,20 @@ _STYLES: dict[str, tuple[tuple[int, int, int], str]] = {
     "workspace_mean_stiffness_nm_per_rad": ((120, 60, 160), "workspace mean stiffness"),
     "rms_error_3s_rad": ((40, 160, 90), "RMS error, last 3 s"),
     "limiter_torque_nm": ((120, 120, 40), "torque limiter"),
+    # Pneu-WREX: hand (blue) against target (grey), per axis; robot force; patient effort.
+    "x_m": ((30, 110, 220), "hand x"),
+    "xd_m": ((140, 140, 140), "target x"),
+    "z_m": ((20, 60, 160), "hand z"),
+    "zd_m": ((90, 90, 90), "target z"),
+    "fz_n": ((200, 90, 60), "robot force z"),
+    "fz_cmd_n": ((240, 160, 120), "commanded force z"),
+    "human_fz_n": ((210, 50, 50), "patient force z"),
+    # ADAPT: the task angle against the model's desired trajectory; hand torque, push force.
+    "roll_rad": ((30, 110, 220), "tool angle"),
+    "desired_angle_rad_adapt": ((140, 140, 140), "desired angle"),
+    "hand_torque_nm": ((210, 50, 50), "hand torque"),
+    "push_force_n": ((210, 50, 50), "push force"),
+    "roll_current_a": ((90, 60, 200), "roll motor current"),
 }
 _PALETTE = [(31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189)]
 

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import tomllib
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import Annotated, Literal, TypeVar
 
 from pydantic import (
     BaseModel,
@@ -29,7 +29,10 @@ __all__ = [
     "StationConfig",
     "format_validation_error",
     "load_config",
+    "load_toml",
 ]
+
+M = TypeVar("M", bound=BaseModel)
 
 Ident = Annotated[str, StringConstraints(pattern=r"^[A-Za-z0-9][A-Za-z0-9_.\-]{0,63}$")]
 Endpoint = Annotated[str, StringConstraints(pattern=r"^(tcp|udp|tls|quic)/[^\s]+:\d{1,5}$")]
@@ -122,18 +125,23 @@ def format_validation_error(err: ValidationError, source: str) -> str:
     return "\n".join(lines)
 
 
-def load_config(path: str | Path) -> ClinicConfig:
-    """Read and validate a clinic file; raise `ConfigError` naming the bad field."""
-    path = Path(path)
+def load_toml(path: Path, model: type[M], what: str) -> M:
+    """Read a TOML file into `model`; `ConfigError` says which file and which field."""
     try:
         raw = tomllib.loads(path.read_text())
     except FileNotFoundError:
-        raise ConfigError(f"{path}: no such clinic file") from None
+        raise ConfigError(f"{path}: no such {what}") from None
     except tomllib.TOMLDecodeError as err:
         raise ConfigError(f"{path}: not valid TOML: {err}") from None
     try:
-        config = ClinicConfig.model_validate(raw)
+        return model.model_validate(raw)
     except ValidationError as err:
         raise ConfigError(format_validation_error(err, str(path))) from None
+
+
+def load_config(path: str | Path) -> ClinicConfig:
+    """Read and validate a clinic file; raise `ConfigError` naming the bad field."""
+    path = Path(path)
+    config = load_toml(path, ClinicConfig, "clinic file")
     data_dir = config.data_dir if config.data_dir.is_absolute() else path.parent / config.data_dir
     return config.model_copy(update={"data_dir": data_dir.resolve()})

@@ -35,12 +35,9 @@ from __future__ import annotations
 import tomllib
 from pathlib import Path
 
-from pydantic import ValidationError
-
 from protocols import ClinicSessionPlan, SessionPlan
 
-from .config import format_validation_error
-from .errors import ConfigError
+from .config import load_toml
 
 __all__ = ["load_plan"]
 
@@ -49,13 +46,7 @@ def load_plan(path: str | Path) -> SessionPlan | ClinicSessionPlan:
     """Read a plan file (a clinic session if it lists `patients`); errors name the field."""
     path = Path(path)
     try:
-        raw = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise ConfigError(f"{path}: no such plan file") from None
-    except tomllib.TOMLDecodeError as err:
-        raise ConfigError(f"{path}: not valid TOML: {err}") from None
-    model = ClinicSessionPlan if "patients" in raw else SessionPlan
-    try:
-        return model.model_validate(raw)
-    except ValidationError as err:
-        raise ConfigError(format_validation_error(err, str(path))) from None
+        is_clinic = "patients" in tomllib.loads(path.read_text())
+    except (FileNotFoundError, tomllib.TOMLDecodeError):
+        is_clinic = False  # load_toml reports the problem
+    return load_toml(path, ClinicSessionPlan if is_clinic else SessionPlan, "plan file")

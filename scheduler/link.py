@@ -15,12 +15,12 @@ from collections.abc import Callable
 
 import zenoh
 
-from gym_core.errors import ProtocolError, TransportError
+from gym_core.client import ClinicClient
+from gym_core.errors import ProtocolError
 from gym_core.runtime import utc_now
 from protocols import (
     ClinicKeys,
     CommandReply,
-    HistoryQuery,
     PatientHistory,
     PatientRecord,
     PatientSchedule,
@@ -57,6 +57,7 @@ class StationLink:
     def __init__(self, session: zenoh.Session, keys: ClinicKeys) -> None:
         self._session = session
         self._keys = keys
+        self._client = ClinicClient(session, keys.clinic)
         self.rejections = RejectionCounter()
         self.changed = threading.Condition()
         self._results: dict[str, TrialResult] = {}
@@ -103,12 +104,7 @@ class StationLink:
 
     def history(self, patient_id: str, *, session_id: str | None = None) -> PatientHistory:
         """The patient's history from the history service."""
-        key = self._keys.patient(patient_id, "history")
-        payload = encode(HistoryQuery(patient_id=patient_id, session_id=session_id))
-        for reply in self._session.get(key, payload=payload, timeout=_QUERY_TIMEOUT_S):
-            if reply.ok is not None:
-                return decode(reply.ok.payload.to_bytes(), PatientHistory)
-        raise TransportError(f"history service did not answer for patient {patient_id}")
+        return self._client.history(patient_id, session_id=session_id)
 
     def publish_event(self, session_id: str, patient_id: str, event: str, **fields) -> None:  # type: ignore[no-untyped-def]
         """A session event for the coordinator, the dashboard and the history."""

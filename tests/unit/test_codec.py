@@ -20,6 +20,7 @@ from protocols import (
     encode,
     encode_telemetry,
 )
+from tests.factories import trial_result
 
 ids = st.from_regex(r"[A-Za-z0-9][A-Za-z0-9_.\-]{0,20}", fullmatch=True)
 finite = st.floats(allow_nan=False, allow_infinity=False, width=64)
@@ -32,23 +33,12 @@ finite = st.floats(allow_nan=False, allow_infinity=False, width=64)
     success=st.booleans(),
 )
 def test_trial_result_round_trips(trial_id, index, metrics, success):
-    result = TrialResult(
-        trial_id=trial_id,
-        session_id="s1",
+    result = trial_result(
+        trial_id,
         trial_index=index,
-        patient_id="p1",
-        station_id="td1",
-        device_kind="theradrive",
-        task="tracking",
-        mode="position_adaptive",
-        difficulty=1.0,
-        status="completed",
         success=success,
         metrics=metrics,
-        learned_state={"stiffness_nm_per_rad": [0.0, -1.5]},
-        device_duration_s=60.0,
-        started_at="2026-01-01T00:00:00+00:00",
-        ended_at="2026-01-01T00:01:00+00:00",
+        learned_state={"stiffness_nodes_nm_per_rad": [0.0, -1.5]},
     )
     assert decode(encode(result), TrialResult) == result
 

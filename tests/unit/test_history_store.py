@@ -5,30 +5,21 @@ from __future__ import annotations
 import sqlite3
 
 from gym_core.history import HistoryStore
-from protocols import PatientRecord, SafetyEvent, TrialResult
+from protocols import PatientRecord, SafetyEvent
+from tests.factories import trial_result
 
 
 def _result(trial_id: str, *, status: str = "completed", state: dict | None = None, **kw):
-    fields = dict(
-        trial_id=trial_id,
-        session_id="s1",
-        trial_index=0,
-        patient_id="p1",
-        station_id="td1",
-        device_kind="theradrive",
-        task="tracking",
-        mode="position_adaptive",
-        difficulty=1.0,
+    # ended_at follows the id's last digit, so the store's ordering can be checked.
+    return trial_result(
+        trial_id,
         status=status,
         success=status == "completed",
-        metrics={"rms_error_rad": 0.3},
         learned_state=state or {},
-        device_duration_s=60.0,
         started_at=f"2026-01-01T00:00:0{trial_id[-1]}+00:00",
         ended_at=f"2026-01-01T00:01:0{trial_id[-1]}+00:00",
+        **kw,
     )
-    fields.update(kw)
-    return TrialResult(**fields)
 
 
 def test_a_trial_is_stored_once_however_often_it_arrives(tmp_path):

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from protocols import SessionPlan, TrialResult
 from scheduler.schedule import BlockSchedule
+from tests.factories import trial_result
 
 PLAN = SessionPlan(
     session_id="s1",
@@ -18,23 +19,12 @@ PLAN = SessionPlan(
 
 
 def _result(trial_id: str, index: int, status: str = "completed", reason: str = "") -> TrialResult:
-    return TrialResult(
-        trial_id=trial_id,
-        session_id="s1",
+    return trial_result(
+        trial_id,
         trial_index=index,
-        patient_id="p1",
-        station_id="td1",
-        device_kind="theradrive",
-        task="tracking",
-        mode="position_adaptive",
-        difficulty=1.0,
         status=status,
         success=status == "completed",
         abort_reason=reason,
-        metrics={},
-        device_duration_s=1.0,
-        started_at="a",
-        ended_at="b",
     )
 
 

@@ -1,0 +1,30 @@
+"""Valid messages with sensible defaults, for tests that care about a few fields only."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from protocols import TrialResult
+
+
+def trial_result(trial_id: str = "t1", **fields: Any) -> TrialResult:
+    """A completed Theradrive trial of patient p1 in session s1, with `fields` changed."""
+    values: dict[str, Any] = {
+        "trial_id": trial_id,
+        "session_id": "s1",
+        "trial_index": 0,
+        "patient_id": "p1",
+        "station_id": "td1",
+        "device_kind": "theradrive",
+        "task": "tracking",
+        "mode": "position_adaptive",
+        "difficulty": 1.0,
+        "status": "completed",
+        "success": True,
+        "metrics": {"rms_error_rad": 0.3},
+        "device_duration_s": 60.0,
+        "started_at": "2026-01-01T00:00:00+00:00",
+        "ended_at": "2026-01-01T00:01:00+00:00",
+    }
+    values.update(fields)
+    return TrialResult(**values)
