@@ -45,7 +45,7 @@ from protocols import (
 
 from .clocks import make_clock
 from .config import ClinicConfig, StationConfig
-from .errors import GymError, ProtocolError, SafetyError
+from .errors import GymError, PhysicsError, ProtocolError, SafetyError
 from .outbox import Outbox
 
 __all__ = ["StationRuntime", "utc_now"]
@@ -288,7 +288,8 @@ class StationRuntime:
             self._halt = self._flags.stopping or self._flags.estop_engaged
             self._state = "running"
         self._publish_status()
-        abort_reason = ""
+        program, abort_reason = None, ""
+        rows, loop_metrics = np.zeros((0, 0), dtype=np.float32), {}
         try:
             program = self._driver.start_trial(
                 task=command.task,
@@ -299,25 +300,37 @@ class StationRuntime:
                 patient=command.patient,
                 learned_state=command.learned_state,
             )
-            rows, abort_reason, loop_metrics = self._tick_until_done(command, program)
         except (ValueError, GymError) as err:
             # A bad trial command (unknown mode, invalid patient) is refused as an aborted trial.
             abort_reason = f"invalid_command: {err}"
-            program, rows, loop_metrics = None, np.zeros((0, 0), dtype=np.float32), {}
+        else:
+            try:
+                rows, abort_reason, loop_metrics = self._tick_until_done(command, program)
+            except PhysicsError as err:
+                abort_reason = f"physics_error: {err}"
+            except Exception as err:  # a fault in the device code must still end in the safe state
+                log.exception("trial %s: the device code failed", command.trial_id)
+                abort_reason = f"internal_error: {type(err).__name__}: {err}"
         if abort_reason:
             self._driver.device.enter_safe_state()
             self._publish_safety(abort_reason, command.trial_id)
-        outcome = (
-            program.outcome()
-            if program is not None
-            else TrialOutcome(metrics={}, learned_state={}, success=False)
-        )
+        outcome = self._outcome(program, command.trial_id)
         outcome.metrics.update(loop_metrics)
         raw_path = self._save_raw(command.trial_id, program, rows)
         self._file_result(command, outcome, abort_reason, started_at, raw_path)
         with self._lock:
             self._current = None
             self._state = "safe" if abort_reason else "idle"
+
+    @staticmethod
+    def _outcome(program: TrialProgram | None, trial_id: str) -> TrialOutcome:
+        """The program's outcome; an empty one if there is no program or it cannot say."""
+        if program is not None:
+            try:
+                return program.outcome()
+            except Exception:  # the trial is filed whatever the device code does
+                log.exception("trial %s: the program's outcome failed", trial_id)
+        return TrialOutcome(metrics={}, learned_state={}, success=False)
 
     def _tick_until_done(
         self, command: StartTrial, program: TrialProgram

@@ -105,6 +105,11 @@ def test_malformed_commands_are_rejected_counted_and_harmless(station):
         10,
         "the rejections to be counted",
     )
+    # A well-formed command the device cannot run is filed as an aborted trial, not a crash.
+    bad_mode = StartTrial.model_validate_json(_start("t-warp", duration_s=5.0))
+    assert _command(session, keys, encode(bad_mode.model_copy(update={"mode": "warp"}))).accepted
+    warp = wait_for(lambda: listener.results.get("t-warp"), 30, "the refused trial's result")
+    assert warp.status == "aborted" and warp.abort_reason.startswith("invalid_command")
     # Still serving: a valid trial runs to completion.
     assert _command(session, keys, _start("t-ok", duration_s=5.0)).accepted
     result = wait_for(lambda: listener.results.get("t-ok"), 60, "the trial result")
