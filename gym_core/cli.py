@@ -506,10 +506,17 @@ def experiment_adapt(out: OutOpt, seed: SeedOpt = 0) -> None:
 
 
 def _fmt(value: object) -> str:
+    """A metric for the terminal: 3 significant decimals, "mean [low, high]" for intervals."""
     if isinstance(value, float):
-        return f"{value:.3f}"
-    if isinstance(value, list):
+        return f"{value:.3g}" if abs(value) >= 1000 or 0 < abs(value) < 0.001 else f"{value:.3f}"
+    if isinstance(value, list | tuple):
         return "[" + ", ".join(_fmt(v) for v in value) + "]"
+    if isinstance(value, dict):
+        if set(value) == {"mean", "ci95"}:
+            return f"{_fmt(value['mean'])} {_fmt(value['ci95'])}"
+        return ", ".join(f"{k}: {_fmt(v)}" for k, v in value.items())
+    if value is None:
+        return "-"
     return str(value)
 
 
