@@ -1,0 +1,1 @@
+"""Learners shared by the devices: radial-basis-function networks."""

@@ -1,0 +1,244 @@
+"""Reproductions of seed 002 (Pneu-WREX cohort) and seed 001 (Rosati), written as report.json.
+
+`run_pneu_wrex_experiment` drives the MuJoCo station (`PneuWrexDriver`) through the side-to-side
+and spatial-tracking protocols for a cohort of simulated patients; `run_rosati_experiment`
+(in `devices.pneu_wrex.rosati`) runs seed 001's 1 kg point-mass study.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from devices.pneu_wrex.control import AdaptiveParams, SpatialBasis, effective_gains
+from devices.pneu_wrex.rosati import run_rosati_experiment
+from devices.pneu_wrex.station import PneuWrexDriver
+
+__all__ = ["run_pneu_wrex_experiment", "run_rosati_experiment"]
+
+Progress = Callable[[str, float], None] | None
+_COHORT_FM = (10.0, 22.0, 35.0, 48.0, 60.0)
+_FIG5_FM = (16.0, 53.0)
+
+
+def _trial(driver, task, mode, fm, weight, seed, duration_s=1e4, keep_rows=False):
+    program = driver.start_trial(
+        task=task, mode=mode, difficulty=0.5, duration_s=duration_s, seed=seed,
+        patient={"fugl_meyer": fm, "arm_weight_n": weight}, learned_state=None,
+    )  # fmt: skip
+    rows = []
+    while not program.done:
+        row = program.tick()
+        if keep_rows and program._tick % 10 == 0:
+            rows.append(row.copy())
+    return program.outcome().metrics, np.array(rows)
+
+
+def _gains_metrics() -> dict:
+    paper = AdaptiveParams()
+    node = np.array([-0.15, 0.30, -0.25])
+    ours = effective_gains(paper, paper.grid.values(node))
+    literal = effective_gains(
+        paper.model_copy(update={"delta_per_s": 1.0 / 6.0}), paper.grid.values(node)
+    )
+    sq = AdaptiveParams(basis=SpatialBasis(spacing_m=0.0762, lower_m=(-0.3786, 0.1476, -0.2762)))
+    node_sq = sq.grid.centres_m[(3 * 5 + 2) * 3 + 1]
+    h_eq_sigma = effective_gains(
+        sq.model_copy(update={"delta_per_s": 1.0 / 6.0}), sq.grid.values(node_sq)
+    )
+    note = (
+        "eq. 18-19 re-derived: d/dt of eq. 1 with eq. 15 gives F_r' = Y' a - F_r / tau - "
+        "(k_P / tau + gamma upsilon delta) x~ - (k_D / tau + gamma upsilon + k_P) x~' - k_D x~'' "
+        "(Gamma^-1 = gamma I, as the paper's arithmetic has it). upsilon = g^T g at an interior "
+        f"node (middle y and z layers): the stated 10 cm / 7.62 cm grid gives {ours.upsilon:.3f} "
+        f"(g_P {ours.gp_n_per_m:.1f} N/m); the printed 5.45 comes back ({h_eq_sigma.upsilon:.3f})"
+        " only with spacing = sigma (7.62 cm = 3 in) at the middle of three z layers. The printed "
+        "g_I = (7/10 + 7 (5.45) / 6) = 13.4 needs delta = 1/6 s^-1 and k_P / tau = 70/10 = 7 (the "
+        "'7/10' there is k_P / tau misprinted as k_D / tau: 0.7 + 6.4 = 7.1, not 13.4). We run "
+        "delta = 6 s^-1 (see parameters); its g_I is under 'implemented'."
+    )
+    return {
+        "effective_gain_upsilon": {"value": ours.upsilon, "paper": 5.45, "note": note},
+        "effective_gain_upsilon_h_eq_sigma": {
+            "value": h_eq_sigma.upsilon, "paper": 5.45, "note": "grid spacing = sigma = 7.62 cm",
+        },
+        "effective_gain_gp_n_per_m": {
+            "value": {"grid_10cm": ours.gp_n_per_m, "grid_h_eq_sigma": h_eq_sigma.gp_n_per_m},
+            "paper": 109.0, "note": note,
+        },
+        "effective_gain_gi_n_per_m_s": {
+            "value": {"grid_10cm_delta_1_6": literal.gi_n_per_m_s,
+                      "grid_h_eq_sigma_delta_1_6": h_eq_sigma.gi_n_per_m_s,
+                      "implemented_grid_10cm_delta_6": ours.gi_n_per_m_s},
+            "paper": 13.4, "note": note,
+        },
+        "effective_gain_gd_n_s_per_m": {"value": ours.gd_n_s_per_m, "paper": 7.0, "note": "k_D"},
+        "static_stiffness_tau_gi_n_per_m": {
+            "value": 10.0 * ours.gi_n_per_m_s, "paper": "not reported",
+            "note": "tau g_I: at rest F_r settles at -tau g_I x~ (eq. 18); 40 N / this = sag of a "
+            "passive arm with forgetting. With delta = 1/6 it would be "
+            f"{10.0 * literal.gi_n_per_m_s:.0f} N/m, i.e. a "
+            f"{40.0 / (10.0 * literal.gi_n_per_m_s):.2f} "
+            "m sag, against the paper's < 2 cm: the reason we read delta as 6 s^-1.",
+        },
+    }  # fmt: skip
+
+
+def _cohort(driver, rng, progress, out_dir):
+    weights = np.round(rng.normal(40.0, 3.0, len(_COHORT_FM)), 1)
+    results = {"forgetting": [], "no_forgetting": []}
+    for i, (fm, w) in enumerate(zip(_COHORT_FM, weights, strict=True)):
+        for key, mode in (("forgetting", "aan_forgetting"), ("no_forgetting", "aan_no_forgetting")):
+            metrics, _ = _trial(driver, "side_to_side", mode, fm, float(w), seed=100 + i)
+            results[key].append(metrics)
+        if progress:
+            progress("pneu-wrex: side-to-side cohort", 0.6 * (i + 1) / len(_COHORT_FM))
+    return weights, results
+
+
+def _linear_fit(x: np.ndarray, y: np.ndarray) -> tuple[float, float, float]:
+    slope, intercept = np.polyfit(x, y, 1)
+    resid = y - (slope * x + intercept)
+    r2 = 1.0 - float(resid @ resid) / float(((y - y.mean()) ** 2).sum())
+    return float(slope), float(intercept), r2
+
+
+def run_pneu_wrex_experiment(out_dir: Path, *, seed: int = 0, progress: Progress = None) -> dict:
+    """Seed 002's side-to-side cohort, relaxed-to-active and spatial tracking; write the report."""
+    from devices.pneu_wrex import plots
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(seed)
+    driver = PneuWrexDriver()
+    metrics = _gains_metrics()
+    weights, cohort = _cohort(driver, rng, progress, out_dir)
+    fm = np.array(_COHORT_FM)
+    assist_f = np.array([m["final_assist_pct_arm_weight"] for m in cohort["forgetting"]])
+    assist_n = np.array([m["final_assist_pct_arm_weight"] for m in cohort["no_forgetting"]])
+    err_f = np.array([m["final_vertical_error_m"] for m in cohort["forgetting"]]) * 100
+    err_n = np.array([m["final_vertical_error_m"] for m in cohort["no_forgetting"]]) * 100
+    slope, _intercept, r2 = _linear_fit(fm, assist_f)
+    relaxed = {}
+    for j, fm_r in enumerate(_FIG5_FM):
+        for mode in ("aan_forgetting", "aan_no_forgetting"):
+            _m, rows = _trial(driver, "side_to_side_relaxed", mode, fm_r, 40.0, seed + 200 + j,
+                             keep_rows=True)  # fmt: skip
+            relaxed[(fm_r, mode)] = rows
+        if progress:
+            progress("pneu-wrex: relaxed to active", 0.6 + 0.2 * (j + 1) / len(_FIG5_FM))
+    drops = {f"fm_{int(k[0])}_{k[1]}": _relaxed_drop(v) for k, v in relaxed.items()}
+    relaxed_err = {f"fm_{int(k[0])}_{k[1]}": _relaxed_error_cm(v) for k, v in relaxed.items()}
+    spatial = {}
+    for mode in ("aan_forgetting", "aan_no_forgetting", "backdrive"):
+        spatial[mode] = _trial(driver, "spatial_tracking", mode, 53.0, 40.0, seed + 300,
+                               duration_s=64.5, keep_rows=True)  # fmt: skip
+    if progress:
+        progress("pneu-wrex: plots", 0.95)
+    metrics.update({
+        "assist_no_forgetting_pct_arm_weight": {
+            "value": assist_n.tolist(), "paper": "about 100 % whatever the impairment",
+            "note": f"last two movements of always-active side-to-side, FM = {list(_COHORT_FM)}",
+        },
+        "assist_forgetting_pct_arm_weight": {
+            "value": assist_f.tolist(), "paper": "falls linearly with FM (Fig. 6)", "note": "",
+        },
+        "assist_forgetting_vs_fm_slope": {
+            "value": slope, "paper": "negative (Fig. 6)", "note": "% arm weight per FM point",
+        },
+        "assist_forgetting_vs_fm_r2": {"value": r2, "paper": 0.6, "note": "linear regression"},
+        "tracking_error_forgetting_max_cm": {
+            "value": float(err_f.max()), "paper": "under 2 cm",
+            "note": "mean |z error| over the last two movements, per patient "
+            f"{err_f.round(2).tolist()} cm; without forgetting {err_n.round(2).tolist()} cm. "
+            "Where above 2 cm: at rest under forgetting F_r settles at -tau g_I x~ (eq. 18), and "
+            "with the stated grid's upsilon = 2.51 (not 5.45) tau g_I is 1123 N/m, half the "
+            "paper's 2359, so the part of the arm's weight the robot carries sags twice as far.",
+        },
+        "relaxed_to_active_assist_drop_pct": {
+            "value": drops, "paper": "drops after movement five only with forgetting",
+            "note": "mean vertical assist (% arm weight) in movements 3-5 minus in the last two",
+        },
+        "relaxed_phase_vertical_error_cm": {
+            "value": relaxed_err, "paper": "< 2 cm with forgetting, smaller without (Fig. 5)",
+            "note": "mean |z error| over movements 3-5, arm relaxed. With forgetting eq. 18 "
+            "predicts W / (tau g_I) = 40 / 1123 = 3.6 cm on the stated grid (1.7 cm with the "
+            "paper's upsilon = 5.45)",
+        },
+        "spatial_tracking_mean_force_n": {
+            "value": {k: v[0]["mean_force_magnitude_n"] for k, v in spatial.items()},
+            "paper": "forgetting < no forgetting; backdrive 0.46 N (Fig. 4)",
+            "note": "FM = 53 (a weaker arm falls in backdrive), one repetition of seven targets. "
+            "Backdrive is exactly 0 N here: the simulated actuator is an ideal force source "
+            "behind its 6 Hz lag, with none of the valve and friction residue behind the "
+            "paper's 0.46 N",
+        },
+    })  # fmt: skip
+    plots.plot_pneu_wrex(out_dir, fm, assist_f, assist_n, err_f, err_n, relaxed, spatial)
+    report = {
+        "experiment": "pneu-wrex",
+        "seed": seed,
+        "parameters": _parameters(weights),
+        "metrics": metrics,
+    }
+    (out_dir / "report.json").write_text(json.dumps(report, indent=2, default=float))
+    if progress:
+        progress("pneu-wrex: done", 1.0)
+    return report
+
+
+def _relaxed_drop(rows: np.ndarray) -> float:
+    t, fz = rows[:, 0], rows[:, 12]
+    move_s = 1.875 * 0.30 / 0.12 + 0.5
+    before = (t > 2.0 + 2 * move_s) & (t < 2.0 + 5 * move_s)
+    after = t > t.max() - 2 * move_s
+    return float((fz[before].mean() - fz[after].mean()) / 40.0 * 100.0)
+
+
+def _relaxed_error_cm(rows: np.ndarray) -> float:
+    t, ez = rows[:, 0], rows[:, 3] - rows[:, 6]
+    move_s = 1.875 * 0.30 / 0.12 + 0.5
+    window = (t > 2.0 + 2 * move_s) & (t < 2.0 + 5 * move_s)
+    return float(np.abs(ez[window]).mean() * 100.0)
+
+
+def _parameters(weights: np.ndarray) -> dict:
+    return {
+        "gains": {"value": "k_P 70 N/m, k_D 7 N s/m, gamma 7 N/m (Gamma^-1), tau 10 s / inf",
+                  "reason": "Fig. 2 / eq. 19 of seed 002"},
+        "delta_per_s": {"value": 6.0, "reason": "eq. 19 prints 1/6 but then a passive 40 N arm "
+                        "sags 40/(tau g_I) ~ 0.4 m; the paper's passive arm reaches a 2.5 cm "
+                        "target at tau = 10 s and errors stay < 2 cm, which needs tau g_I > "
+                        "2000 N/m: delta = 6 gives 2359 N/m with the paper's upsilon"},
+        "grid": {"value": "8 x 5 x 3, 10 cm, sigma 7.62 cm, x -0.45..0.25, y 0.10..0.50, "
+                 "z -0.35..-0.15 m", "reason": "seed 002; extent chosen to contain the targets"},
+        "initial_state": {"value": "uniform 40 N vertical support model",
+                          "reason": "the paper starts from zero amplitudes; so we tried: with "
+                          "the stated grid (upsilon 2.51, g_I 112 N/(m s), half the paper's 236) "
+                          "an FM 10 arm falls to the workspace stop on its first pass into "
+                          "unlearned cells even when its weight is handed over in 10 s (a "
+                          "therapist letting go), with forgetting at t = 12 s. The cause is the "
+                          "grid's upsilon, not the actuator (6 Hz) or tone (25 N/m at FM 10)"},
+        "integration": {"value": "MuJoCo implicitfast, 0.5 ms, control 1 kHz (2 substeps)",
+                        "reason": "seed 002 samples at 1 kHz"},
+        "actuator": {"value": "force source, 6 Hz first-order lag, +-60 N per axis",
+                     "reason": "seed 002: 'upwards of 40 N', 'about 6 Hz'"},
+        "arm_weights_n": {"value": weights.tolist(), "reason": "N(40, 3) N per patient"},
+        "cohort_fm": {"value": list(_COHORT_FM), "reason": "the paper has 11 subjects; five "
+                      "impairment levels spanning FM 10-60 carry the regression of Fig. 6, and "
+                      "with both forgetting rates (10 side-to-side trials of 20 movements, "
+                      "106 s = 106k ticks each) keep the whole run under 4 min of CPU"},
+        "relaxed_to_active_fm": {"value": list(_FIG5_FM), "reason": "Fig. 5 shows three "
+                                 "subjects; a severe and a mild one bracket the effect"},
+        "spatial_tracking": {"value": "one repetition of the seven targets per condition, FM 53",
+                             "reason": "the paper repeats the assisted conditions three times; "
+                             "one repetition shows the paths of Fig. 4 at a third of the cost"},
+        "patient": {"value": "see devices/pneu_wrex/patient.py: capacity 1.5 W q, K_fb 300 q "
+                    "N/m, D_fb 15 q N s/m, kappa 400 q N/(m s), tau_h 5 s, tone 30 (1 - q) N/m",
+                    "reason": "chosen (no values in the papers)"},
+        "protocol": {"value": "dwell 0.5 s at each target, 2 s lead-in, y held at 0.30 m",
+                     "reason": "unstated in seed 002"},
+    }  # fmt: skip

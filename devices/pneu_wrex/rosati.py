@@ -1,0 +1,201 @@
+"""Seed 001's simulation study: a 1 kg mass moved back and forth by three adaptive controllers.
+
+The robot moves a 1 kg point mass under gravity (-y) from (0, 0) to (0.25 m, 0) in 3 s and back
+in 2 s along minimum-jerk paths, 15 times, with K_P = 10 N/m, K_D = 35 N s/m, and the
+controllers of `devices.pneu_wrex.control` (single-a, multiple-a with the eq. 7-8 correction,
+time-based with eq. 9-10), for gamma in [20, 100] N/m, sigma = alpha x spacing with alpha in
+[0.75, 1], tau = infinity and tau = 2 s. A point mass is exactly what seed 001 simulates, so this
+runs without MuJoCo: the mass is integrated exactly for the force held over each 1 ms period,
+and a whole (gamma, alpha) sweep advances at once through the batched functions of
+`devices.learners.rbf` (the same functions the station's controller calls).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from devices.learners.rbf import (
+    SpatialGrid,
+    TimeGrid,
+    adaptive_update,
+    feedforward,
+    min_norm_correction,
+)
+
+__all__ = ["run_rosati_experiment", "simulate_back_and_forth"]
+
+_DT = 0.001
+_MASS_KG, _GRAVITY = 1.0, 9.81
+_KP, _KD = 10.0, 35.0
+_LAMBDA = 20.0  # unstated in seed 001; see `_parameters`
+_REPS = 15
+_GAMMAS = np.linspace(20.0, 100.0, 9)
+_ALPHAS = np.array([0.75, 0.875, 1.0])
+_SPACING_M = 0.25 / 6.0
+_TIME_OVERLAP = 0.1
+_MATCHED_GP = 150.0
+CONTROLLERS = ("single_a", "multiple_a", "time_based")
+
+
+def _desired() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def leg(a, b, duration):
+        t = np.arange(round(duration / _DT)) * _DT / duration
+        shape = 10 * t**3 - 15 * t**4 + 6 * t**5
+        rate = (30 * t**2 - 60 * t**3 + 30 * t**4) / duration
+        return a + (b - a) * shape, (b - a) * rate
+
+    p1, v1 = leg(0.0, 0.25, 3.0)
+    p2, v2 = leg(0.25, 0.0, 2.0)
+    seg = np.concatenate([np.zeros(len(p1), int), np.ones(len(p2), int)])
+    return np.concatenate([p1, p2]), np.concatenate([v1, v2]), seg
+
+
+def simulate_back_and_forth(controller: str, tau_s: float | None) -> dict:
+    """Run the sweep for one controller; per (gamma, alpha): G_P, s_x, m_y, the last force."""
+    xd, vd, seg = _desired()
+    n_cycle = len(xd)
+    gam, alp = (a.ravel() for a in np.meshgrid(_GAMMAS, _ALPHAS, indexing="ij"))
+    batch = len(gam)
+    axis = np.arange(7) * _SPACING_M
+    grid = SpatialGrid((axis, axis - 3 * _SPACING_M), _SPACING_M)
+    tgrid = TimeGrid(period_s=5.0, count=49, sigma_s=5.0 / 48, overlap=_TIME_OVERLAP)
+    sigma = alp * (tgrid.spacing_s if controller == "time_based" else _SPACING_M)
+    n_models = 2 if controller == "multiple_a" else 1
+    amps = np.zeros((batch, n_models, 2, 49))
+    pos, vel = np.zeros((batch, 2)), np.zeros((batch, 2))
+    decay = 0.0 if tau_s is None else -np.expm1(-_DT / tau_s)
+    active, s2, trace = 0, np.zeros(batch), []
+    my_rep = np.zeros((_REPS, batch))  # m_y of every repetition, to show how it converges
+    for i in range(_REPS * n_cycle):
+        j = i % n_cycle
+        target = np.array([xd[j], 0.0])
+        rate = np.array([vd[j], 0.0])
+        if controller == "time_based":
+            g = tgrid.values(np.full(batch, j * _DT), sigma)
+        else:
+            g = grid.values(pos, sigma)
+        model = int(seg[j]) if n_models > 1 else 0
+        if model != active:
+            amps[:, model] += min_norm_correction(amps[:, active], amps[:, model], g)
+            active = model
+        a = amps[:, model]
+        err, err_rate = pos - target, vel - rate
+        ff = feedforward(a, g)
+        force = ff - _KP * err - _KD * err_rate
+        adaptive_update(a, g, ff, err_rate + _LAMBDA * err, decay=decay, gamma_dt=gam * _DT)
+        acc = force / _MASS_KG
+        acc[:, 1] -= _GRAVITY
+        pos += vel * _DT + 0.5 * acc * _DT * _DT
+        vel += acc * _DT
+        my_rep[i // n_cycle] += pos[:, 1]
+        if i >= (_REPS - 1) * n_cycle:
+            s2 += (err_rate[:, 0] + _LAMBDA * err[:, 0]) ** 2
+            trace.append(ff[-1].copy())
+    gg = _mean_gg(controller, grid, tgrid, sigma, xd)
+    inv_tau = 0.0 if tau_s is None else 1.0 / tau_s
+    return {
+        "gamma": gam, "alpha": alp, "gp": _KD * inv_tau + gam * gg + _KP,
+        "sx": np.sqrt(s2 / n_cycle), "my_m": my_rep[-1] / n_cycle, "ff_trace": np.array(trace),
+        "my_per_rep_m": my_rep / n_cycle,
+    }  # fmt: skip
+
+
+def _mean_gg(controller, grid, tgrid, sigma, xd) -> np.ndarray:
+    """g^T g of eq. 11 of seed 001, averaged along the desired path (it varies along it)."""
+    samples = xd[::50]
+    if controller == "time_based":
+        g = tgrid.values(np.arange(len(xd))[::50][None, :] * _DT, sigma[:, None])
+    else:
+        points = np.stack([samples, np.zeros_like(samples)], axis=1)
+        g = grid.values(points[None, :, :], sigma[:, None])
+    return (g * g).sum(axis=-1).mean(axis=-1)
+
+
+def _at_matched_gp(result: dict) -> float:
+    slope, intercept = np.polyfit(np.log(result["gp"]), np.log(result["sx"]), 1)
+    return float(np.exp(intercept + slope * np.log(_MATCHED_GP)))
+
+
+def run_rosati_experiment(out_dir: Path, *, seed: int = 0, progress=None) -> dict:
+    """Seed 001's Fig. 5-8 sweep; write report.json and plots. `seed` is recorded (no noise)."""
+    from devices.pneu_wrex import plots
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    runs = {}
+    for k, (name, tau) in enumerate((c, t) for t in (None, 2.0) for c in CONTROLLERS):
+        runs[(name, tau)] = simulate_back_and_forth(name, tau)
+        if progress:
+            progress(f"rosati: {name}, tau = {tau}", (k + 1) / 6)
+    matched = {c: _at_matched_gp(runs[(c, None)]) for c in CONTROLLERS}
+    matched_f = {c: _at_matched_gp(runs[(c, 2.0)]) for c in CONTROLLERS}
+    vertical = {c: float(np.abs(runs[(c, None)]["my_m"]).max()) * 100 for c in CONTROLLERS}
+    worst = runs[("time_based", None)]
+    k = int(np.argmax(np.abs(worst["my_m"])))
+    alternation = (worst["my_per_rep_m"][-4:, k] * 100).round(3).tolist()
+    plots.plot_rosati(out_dir, runs, CONTROLLERS)
+    metrics = {
+        "rosati_sx_at_matched_gp": {
+            "value": matched, "paper": "time_based < multiple_a < single_a",
+            "note": f"s_x (m/s) of eq. 12 in the 15th repetition at G_P = {_MATCHED_GP} N/m, "
+            "from a log-log fit of s_x against G_P over the sweep; tau = infinity",
+        },
+        "rosati_sx_at_matched_gp_tau_2s": {
+            "value": matched_f, "paper": "same ordering, larger errors (Fig. 7)",
+            "note": "ordering reproduced; 'larger errors' only for single-a: at equal G_P the "
+            "multiple-a and time-based errors are not larger, since K_D / tau = 17.5 N/m of G_P "
+            "(eq. 11) is now the forgetting's own stiffness and gamma is lower",
+        },
+        "rosati_max_vertical_error_cm": {
+            "value": vertical, "paper": 0.02,
+            "note": "max over the (gamma, alpha) sweep of |m_y| (mean y of the mass in the 15th "
+            "repetition, as in Fig. 5), tau = infinity, per controller. The spatial (single-a, "
+            "multiple-a) controllers learn gravity to < 0.02 cm. The time-based one does not: "
+            "it is a repetitive (learning-by-cycle) law, each amplitude acting for ~0.1 s of a "
+            "5 s cycle, so a force error is corrected one cycle later; with K_P / K_D = 0.29 s^-1 "
+            "the mass's vertical mode is slower than the cycle and the learning has a "
+            "period-two mode (m_y alternates in sign from one repetition to the next, decaying a "
+            f"few % per repetition; last four repetitions at the worst setting, gamma = "
+            f"{worst['gamma'][k]:.0f} N/m, alpha = {worst['alpha'][k]}: {alternation} cm). "
+            "Lambda <= 1 s^-1 damps that mode (< 0.06 cm) but then the falling mass leaves the "
+            "spatial grid in the first repetition and the spatial controllers fail; a "
+            "cyclically uniform time grid (no duplicated centre at t = 0 = T) does not help. "
+            "Seed 001 does not state Lambda, the initial state or the grid extents, any of which "
+            "could explain its < 0.02 cm for the time-based controller.",
+        },
+        "rosati_max_vertical_error_tau_2s_cm": {
+            "value": max(float(np.abs(runs[(c, 2.0)]["my_m"]).max()) for c in CONTROLLERS) * 100,
+            "paper": "a function of G_P only (Fig. 8)", "note": "",
+        },
+        "rosati_gp_range_n_per_m": {
+            "value": [float(min(r["gp"].min() for r in runs.values())),
+                      float(max(r["gp"].max() for r in runs.values()))],
+            "paper": [40.0, 325.0], "note": "g^T g averaged along the path",
+        },
+    }  # fmt: skip
+    report = {"experiment": "rosati", "seed": seed, "parameters": _parameters(),
+              "metrics": metrics}  # fmt: skip
+    (out_dir / "report.json").write_text(json.dumps(report, indent=2, default=float))
+    return report
+
+
+def _parameters() -> dict:
+    return {
+        "lambda_per_s": {"value": _LAMBDA, "reason": "unstated in seed 001; s = x~' + 20 x~ "
+                         "learns the gravity load fast enough that the mass never leaves the 25 cm "
+                         "grid (with 1-5 s^-1 weak gammas let it fall out of the grid, where g "
+                         "underflows to 0); it leaves the time-based law's period-two mode "
+                         "under-damped (rosati_max_vertical_error_cm note)"},
+        "cartesian_grid": {"value": "7 x 7, x 0..0.25 m, y -0.125..0.125 m, spacing 4.17 cm",
+                           "reason": "unstated; spans the path, which runs along the middle row"},
+        "time_grid": {"value": f"49 points on [0, 5] s, overlap alpha = {_TIME_OVERLAP}",
+                      "reason": "seed 001 (49 points); overlap unstated"},
+        "initial_state": {"value": "mass at rest at (0, 0), amplitudes zero", "reason": "unstated"},
+        "integration": {"value": "1 ms, exact for the force held over the period",
+                        "reason": "unstated; a point mass is what seed 001 simulates"},
+        "sweep": {"value": {"gamma_n_per_m": _GAMMAS.tolist(), "alpha": _ALPHAS.tolist()},
+                  "reason": "seed 001 ranges"},
+    }  # fmt: skip

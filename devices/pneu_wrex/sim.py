@@ -1,0 +1,163 @@
+"""MuJoCo simulation of the Pneu-WREX orthosis with the patient's arm at the cuff (seed 002).
+
+Command layout (`apply`): ``[fx_n, fy_n, fz_n]``, the desired robot force at the cuff in the
+shoulder frame of Fig. 3; each axis saturates at `force_limit_n` (seed 002: "upwards of 40 N";
+we take 60 N so a 40 N arm can be lifted with margin for the feedback terms) and reaches the arm
+through the first-order pneumatic lag of 6 Hz bandwidth (section II-A of seed 002).
+Measurement layout (`measure`): ``[x_m, y_m, z_m, vx_m_s, vy_m_s, vz_m_s, fx_n, fy_n, fz_n]``:
+hand position and velocity, and the force the actuators deliver (the paper reads it from the
+pressure transducers).
+
+The patient's arm is passive here (weight and tone, see `devices.pneu_wrex.patient`): its force
+and the patient's voluntary force (`set_human_force`) are computed once per control period and
+held over the physics substeps. `enter_safe_state` zeroes the command (zero assistance, the
+orthosis still balances its own weight) and latches it until `reset`.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import mujoco
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from devices.base import Device
+from devices.pneu_wrex.patient import ArmParams, passive_arm_force_n
+from gym_core.errors import PhysicsError
+
+__all__ = ["MODEL_PATH", "PneuWrexSim", "PneuWrexSimParams"]
+
+#: The MJCF model of the orthosis and the patient's arm.
+MODEL_PATH = Path(__file__).with_name("pneu_wrex.xml")
+
+#: Start posture: the home position of the spatial-tracking protocol (shoulder frame, m).
+HOME_M = (-0.10, 0.30, -0.20)
+
+
+def _index(addresses: list[int]) -> slice | np.ndarray:
+    """A slice when the addresses are consecutive (a view, several times cheaper per tick)."""
+    first = addresses[0]
+    if addresses == list(range(first, first + len(addresses))):
+        return slice(first, first + len(addresses))
+    return np.array(addresses)
+
+
+class PneuWrexSimParams(BaseModel):
+    """Physical parameters of the simulated orthosis (see the module docstring)."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    physics_timestep_s: float = Field(0.0005, gt=0.0)
+    control_period_s: float = Field(0.001, gt=0.0)
+    force_limit_n: float = Field(60.0, gt=0.0)
+    bandwidth_hz: float = Field(6.0, gt=0.0)
+    orthosis_mass_kg: float = Field(1.0, gt=0.0)
+    joint_damping_n_s_per_m: float = Field(0.5, ge=0.0)
+
+
+class PneuWrexSim(Device):
+    """Pneu-WREX and a patient arm in MuJoCo (layouts in the module docstring)."""
+
+    #: Length of the command vector of `apply` (fx, fy, fz).
+    command_size = 3
+
+    def __init__(self, params: PneuWrexSimParams | None = None, *, arm: ArmParams | None = None):
+        self.params = params or PneuWrexSimParams()
+        substeps = self.params.control_period_s / self.params.physics_timestep_s
+        if abs(substeps - round(substeps)) > 1e-9 or round(substeps) < 1:
+            raise ValueError(
+                "control_period_s / physics_timestep_s must be a whole number, got "
+                f"{self.params.control_period_s} / {self.params.physics_timestep_s} = {substeps}"
+            )
+        self._substeps = round(substeps)
+        self.control_period_s = self.params.control_period_s
+        self._model = mujoco.MjModel.from_xml_path(str(MODEL_PATH))
+        self._data = mujoco.MjData(self._model)
+        self._joints = [self._model.joint(name) for name in ("x", "y", "z")]
+        self._qadr = _index([int(j.qposadr[0]) for j in self._joints])
+        self._vadr = _index([int(j.dofadr[0]) for j in self._joints])
+        self._act = _index([self._model.actuator(n).id for n in ("fx", "fy", "fz")])
+        #: Mechanical workspace stops (joint ranges), rows x, y, z: (lower_m, upper_m).
+        self.workspace_m = np.array([self._model.jnt_range[j.id] for j in self._joints])
+        self._measurement = np.zeros(9)
+        self._human_force_n = np.zeros(3)
+        self._safe = False
+        #: Where `reset` puts the hand (shoulder frame, m); the driver sets a protocol's start.
+        self.start_m: tuple[float, float, float] = HOME_M
+        self.set_arm(arm or ArmParams())
+        self._configure_model()
+        self.reset(rng=np.random.default_rng(0))
+
+    def _configure_model(self) -> None:
+        model, p = self._model, self.params
+        model.opt.timestep = p.physics_timestep_s
+        lag_s = 1.0 / (2.0 * math.pi * p.bandwidth_hz)
+        model.actuator_dynprm[self._act, 0] = lag_s
+        model.actuator_ctrlrange[self._act] = (-p.force_limit_n, p.force_limit_n)
+        model.body("orthosis").mass[0] = p.orthosis_mass_kg
+        model.dof_damping[self._vadr] = p.joint_damping_n_s_per_m
+        mujoco.mj_setConst(model, self._data)
+
+    def set_arm(self, arm: ArmParams) -> None:
+        """Attach a patient's arm: its effective inertia at the cuff, weight and tone."""
+        self.arm = arm
+        self._model.body("cuff").mass[0] = arm.arm_mass_kg
+        mujoco.mj_setConst(self._model, self._data)
+
+    def set_human_force(self, force_n: np.ndarray) -> None:
+        """Voluntary force of the patient at the cuff for the next control period (N)."""
+        self._human_force_n[:] = force_n
+
+    def reset(self, *, rng: np.random.Generator) -> None:
+        """Hand at rest at `start_m`, actuators unpressurised, command zero.
+
+        The simulation itself draws no random numbers (noise lives in the patient model).
+        """
+        del rng
+        model, data = self._model, self._data
+        mujoco.mj_resetData(model, data)
+        data.qpos[self._qadr] = self.start_m
+        mujoco.mj_forward(model, data)
+        self._human_force_n[:] = 0.0
+        self._safe = False
+        self._read()
+
+    def measure(self) -> np.ndarray:
+        """``[x, y, z, vx, vy, vz, fx, fy, fz]`` as of now (valid until the next `advance`)."""
+        return self._measurement
+
+    def apply(self, command: np.ndarray) -> None:
+        """Desired robot force [fx, fy, fz] (N); ignored in the safe state."""
+        if not self._safe:
+            self._data.ctrl[self._act] = command
+
+    def advance(self) -> None:
+        """One control period: arm and human forces held, physics substeps, NaN check."""
+        data, meas = self._data, self._measurement
+        force = passive_arm_force_n(meas[:3], meas[3:6], self.arm, data.time)
+        np.add(force, self._human_force_n, out=force)
+        data.qfrc_applied[self._vadr] = force
+        for _ in range(self._substeps):
+            mujoco.mj_step(self._model, data)
+        self._read()
+        if not math.isfinite(np.add.reduce(meas)):
+            raise PhysicsError(f"simulation diverged at t = {data.time:.4f} s: {self._measurement}")
+
+    def _read(self) -> None:
+        data = self._data
+        self._measurement[:3] = data.qpos[self._qadr]
+        self._measurement[3:6] = data.qvel[self._vadr]
+        self._measurement[6:] = data.actuator_force[self._act]
+
+    def enter_safe_state(self) -> None:
+        """Zero assistance (command and pressurised force vented to zero); idempotent."""
+        self._safe = True
+        self._data.ctrl[self._act] = 0.0
+        self._data.act[:] = 0.0
+
+    @property
+    def time_s(self) -> float:
+        """Simulated time since `reset` (s)."""
+        return float(self._data.time)

@@ -1,0 +1,268 @@
+"""Station wiring of Pneu-WREX: modes, the trial program and the `StationDriver`.
+
+Modes (the controller on the station, chosen per trial):
+
+* ``aan_forgetting``: seed 002's assist-as-needed controller, tau = 10 s;
+* ``aan_no_forgetting``: the same without forgetting (tau = infinity), the standard adaptive law;
+* ``single_a``: seed 001's name for the seed 002 controller (spatial RBFs, one a, tau = 10 s);
+* ``multiple_a``: one a per target movement with the switching correction of eq. 7-8 of seed
+  001, tau = 10 s;
+* ``time_based``: RBFs of the time within one repetition (eq. 9-10 of seed 001), 0.25 s apart,
+  sigma = spacing, overlap alpha = min(0.5, 3 sigma / T), tau = 10 s;
+* ``backdrive``: zero desired force (the "without assistance" condition of seed 002).
+
+`difficulty` in [0, 1] sets the cursor's peak speed, 0.12 (0.5 + difficulty) m/s: 0.5 is the
+paper's 0.12 m/s, 0 half of it, 1 one and a half times. `duration_s` caps the trial; it ends
+sooner when the protocol is complete. Errors are measured in the frontal x-z plane, as the
+paper's task is (y is not part of it).
+
+Learned state (history, restored at the next trial of the patient): ``{"schema": "pneu_wrex/1",
+"spatial_single": A, "multiple_a/<task>": A, "time_based/<task>": A}`` with A the nested list of
+RBF amplitudes (models x 3 axes x basis functions, N). A patient without stored amplitudes
+starts from a uniform vertical support of `prior_support_n` (40 N, a nominal arm) rather than
+the paper's zero: on the stated grid (upsilon = 2.51, not the printed 5.45) the model learns
+gamma upsilon delta = 105 N/(m s) of error, half the paper's rate, too slowly to catch a
+severely impaired 40 N arm on its first pass into unlearned cells. Tried and rejected: zero
+amplitudes with the weight handed over in 5 or 10 s (`ArmParams.handover_s`), where an FM 10
+arm still reaches the workspace stop within 12 s with forgetting.
+The spatial single-a amplitudes are shared
+by the aan modes and single_a; entries of other modes pass through unchanged.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from devices.base import Device, StationDriver, TrialOutcome, TrialProgram
+from devices.pneu_wrex.control import (
+    AdaptiveParams,
+    TimeBasis,
+    initial_state,
+    step,
+    support_prior,
+)
+from devices.pneu_wrex.patient import PatientParams, initial_patient_state, patient_step
+from devices.pneu_wrex.protocols import TASKS, Trajectory, build_trajectory
+from devices.pneu_wrex.safety import SafetyLimits, SafetySupervisor
+from devices.pneu_wrex.sim import PneuWrexSim
+
+__all__ = ["CHANNELS", "MODES", "PneuWrexDriver", "controller_params", "learned_key"]
+
+#: Control modes offered on the station (module docstring).
+MODES = ("aan_forgetting", "aan_no_forgetting", "single_a", "multiple_a", "time_based", "backdrive")
+
+#: Telemetry columns of a Pneu-WREX trial.
+CHANNELS = (
+    "t_s", "x_m", "y_m", "z_m", "xd_m", "yd_m", "zd_m",
+    "fx_cmd_n", "fy_cmd_n", "fz_cmd_n", "fx_n", "fy_n", "fz_n",
+    "human_fz_n", "segment",
+)  # fmt: skip
+
+_SCHEMA = "pneu_wrex/1"
+_TIME_SPACING_S = 0.25
+_CLINICAL_TAU_S = 10.0
+
+
+def controller_params(mode: str, trajectory: Trajectory, **overrides: Any) -> AdaptiveParams | None:
+    """The controller parameters of a mode on a trajectory (None for backdrive)."""
+    if mode not in MODES:
+        raise ValueError(f"mode {mode!r} unknown; modes: {MODES}")
+    if mode == "backdrive":
+        return None
+    fields: dict[str, Any] = {"tau_s": None if mode == "aan_no_forgetting" else _CLINICAL_TAU_S}
+    if mode == "multiple_a":
+        fields["n_models"] = trajectory.segments_per_cycle
+    if mode == "time_based":
+        period = trajectory.cycle_s
+        count = math.ceil(period / _TIME_SPACING_S) + 1
+        sigma = period / (count - 1)
+        fields["basis"] = TimeBasis(
+            period_s=period, count=count, sigma_s=sigma, overlap=min(0.5, 3.0 * sigma / period)
+        )
+    fields.update(overrides)
+    return AdaptiveParams(**fields)
+
+
+def learned_key(mode: str, task: str) -> str:
+    """Key of a mode's amplitudes in the learned state."""
+    if mode in ("multiple_a", "time_based"):
+        return f"{mode}/{task}"
+    return "spatial_single"
+
+
+class _Program(TrialProgram):
+    telemetry_channels = CHANNELS
+
+    def __init__(self, driver: PneuWrexDriver, *, task, mode, trajectory, ticks, seed, patient,
+                 learned_state) -> None:  # fmt: skip
+        self._sim = driver.sim
+        self._traj = trajectory
+        self._ticks = ticks
+        self._tick = 0
+        self._params = controller_params(mode, trajectory, **driver.controller_overrides)
+        self._key = learned_key(mode, task)
+        self._learned = dict(learned_state or {})
+        self._state = None
+        if self._params is not None:
+            stored = self._learned.get(self._key)
+            if stored is None and driver.prior_support_n > 0.0:
+                start = trajectory.pos_m[0] if self._params.spatial else np.zeros(1)
+                force = np.zeros(self._params.n_axes)
+                force[-1] = driver.prior_support_n
+                stored = support_prior(self._params, start, force)
+            self._state = initial_state(self._params, stored)
+        self._patient = patient
+        self._pstate = initial_patient_state(seed)
+        self._supervisor = SafetySupervisor(driver.safety, self._sim.workspace_m)
+        driver.supervisor = self._supervisor
+        self._buf = np.zeros(14)
+        # x_d, x_d', cycle time, segment per tick as one row: one copy into the buffer per tick
+        self._reference = np.column_stack(
+            [trajectory.pos_m, trajectory.vel_m_s, trajectory.cycle_time_s, trajectory.segment]
+        )
+        self._row = np.zeros(len(CHANNELS))
+        self._zero = np.zeros(3)
+        self._window_start = round(trajectory.movement_end_s[-3] / trajectory.period_s)
+        self._sums = [0.0] * 8  # e2, fz, |f|, human fz, n | window: fz, |ez|, n
+        self._max_error = 0.0
+
+    def tick(self) -> np.ndarray:
+        """Measure, supervise, control, let the patient act, advance (see `TrialProgram`)."""
+        i = self._tick
+        meas, buf, traj = self._sim.measure(), self._buf, self._traj
+        buf[0:6] = meas[0:6]
+        buf[6:14] = self._reference[i]
+        if self._params is None:
+            command = self._zero.copy()
+        else:
+            command, self._state = step(self._state, buf, self._params)
+        command = self._supervisor.check(meas, command)
+        row = self._row
+        row[1:4] = meas[0:3]
+        row[10:13] = meas[6:9]
+        self._sim.apply(command)
+        active = i * traj.period_s >= traj.relaxed_until_s
+        human, self._pstate = patient_step(self._pstate, buf, self._patient, active=active)
+        self._sim.set_human_force(human)
+        self._accumulate(buf, float(human[2]), i)
+        self._sim.advance()
+        row[0] = i * traj.period_s
+        row[4:7] = buf[6:9]
+        row[7:10] = command
+        row[13] = human[2]
+        row[14] = buf[13]
+        self._tick = i + 1
+        return row
+
+    def _accumulate(self, buf: np.ndarray, human_fz: float, i: int) -> None:
+        b = buf.tolist()
+        fx, fy, fz = self._row[10:13].tolist()
+        ex, ez = b[0] - b[6], b[2] - b[8]
+        e2 = ex * ex + ez * ez
+        sums = self._sums
+        sums[0] += e2
+        sums[1] += fz
+        sums[2] += math.sqrt(fx * fx + fy * fy + fz * fz)
+        sums[3] += human_fz
+        sums[4] += 1.0
+        if e2 > self._max_error:
+            self._max_error = e2
+        if i >= self._window_start:
+            sums[5] += fz
+            sums[6] += abs(ez)
+            sums[7] += 1.0
+
+    @property
+    def done(self) -> bool:
+        """True once the protocol (or `duration_s`) has run out."""
+        return self._tick >= self._ticks
+
+    def outcome(self) -> TrialOutcome:
+        """Metrics of the trial so far and the updated learned state."""
+        s = self._sums
+        n, nw = max(s[4], 1.0), max(s[7], 1.0)
+        weight = max(self._patient.arm_weight_n, 1e-9)
+        metrics = {
+            "rms_error_m": math.sqrt(s[0] / n),
+            "max_error_m": math.sqrt(self._max_error),
+            "mean_assist_pct_arm_weight": 100.0 * s[1] / n / weight,
+            "mean_force_magnitude_n": s[2] / n,
+            "mean_human_vertical_n": s[3] / n,
+            "final_assist_pct_arm_weight": 100.0 * s[5] / nw / weight,
+            "final_vertical_error_m": s[6] / nw,
+            "completed_fraction": self._tick / max(self._ticks, 1),
+        }
+        learned = dict(self._learned)
+        learned["schema"] = _SCHEMA
+        if self._state is not None:
+            learned[self._key] = self._state.amplitudes.tolist()
+        return TrialOutcome(metrics=metrics, learned_state=learned, success=self.done)
+
+
+class PneuWrexDriver(StationDriver):
+    """Pneu-WREX station: the MuJoCo device, the controllers of seeds 001-002, the patient."""
+
+    device_kind = "pneu_wrex"
+
+    def __init__(
+        self,
+        sim: PneuWrexSim | None = None,
+        *,
+        safety: SafetyLimits | None = None,
+        controller_overrides: Mapping[str, Any] | None = None,
+        prior_support_n: float = 40.0,
+    ) -> None:
+        self.sim = sim or PneuWrexSim()
+        self.safety = safety or SafetyLimits(force_cap_n=self.sim.params.force_limit_n)
+        self.controller_overrides = dict(controller_overrides or {})
+        self.supervisor: SafetySupervisor | None = None
+        #: Vertical support (N) of a patient's first model, when the history has none.
+        self.prior_support_n = prior_support_n
+
+    @property
+    def device(self) -> Device:
+        """The simulated orthosis."""
+        return self.sim
+
+    def tasks(self) -> tuple[str, ...]:
+        """The protocols of seed 002."""
+        return TASKS
+
+    def start_trial(
+        self,
+        *,
+        task: str,
+        mode: str,
+        difficulty: float,
+        duration_s: float,
+        seed: int,
+        patient: Mapping[str, Any],
+        learned_state: Mapping[str, Any] | None,
+    ) -> TrialProgram:
+        """Reset the device at the protocol's start and return the trial program."""
+        if task not in TASKS:
+            raise ValueError(f"task {task!r} unknown; tasks: {TASKS}")
+        if mode not in MODES:
+            raise ValueError(f"mode {mode!r} unknown; modes: {MODES}")
+        if not 0.0 <= difficulty <= 1.0:
+            raise ValueError(f"difficulty must be in [0, 1], got {difficulty}")
+        if duration_s <= 0.0:
+            raise ValueError(f"duration_s must be > 0, got {duration_s}")
+        params = PatientParams(**{**dict(patient), "period_s": self.sim.control_period_s})
+        trajectory = build_trajectory(
+            task, peak_speed_m_s=0.12 * (0.5 + difficulty), period_s=self.sim.control_period_s
+        )
+        if learned_state and learned_state.get("schema", _SCHEMA) != _SCHEMA:
+            raise ValueError(f"learned_state schema {learned_state.get('schema')!r} != {_SCHEMA}")
+        self.sim.set_arm(params.arm())
+        self.sim.start_m = tuple(trajectory.pos_m[0])
+        self.sim.reset(rng=np.random.default_rng(seed))
+        ticks = min(trajectory.ticks, round(duration_s / self.sim.control_period_s))
+        return _Program(
+            self, task=task, mode=mode, trajectory=trajectory, ticks=ticks, seed=seed,
+            patient=params, learned_state=learned_state,
+        )  # fmt: skip

@@ -1,0 +1,147 @@
+"""PneuWrexSim, the controllers' step, the patient and the driver (closed forms, contract)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from devices.pneu_wrex.control import AdaptiveParams, initial_state, step
+from devices.pneu_wrex.patient import PatientParams, initial_patient_state, patient_step
+from devices.pneu_wrex.protocols import build_trajectory
+from devices.pneu_wrex.sim import PneuWrexSim, PneuWrexSimParams
+from devices.pneu_wrex.station import MODES, PneuWrexDriver
+from gym_core.errors import SafetyError
+
+
+def test_rate_ratio_must_be_whole():
+    with pytest.raises(ValueError, match="whole number"):
+        PneuWrexSim(PneuWrexSimParams(physics_timestep_s=0.0003))
+
+
+def test_actuator_is_a_6_hz_first_order_lag_with_saturation():
+    sim = PneuWrexSim()
+    sim.set_human_force(np.array([0.0, 0.0, 40.0]))  # hold the arm's weight
+    sim.apply(np.array([10.0, 0.0, 100.0]))
+    lag_s = 1 / (2 * np.pi * 6.0)
+    n = round(lag_s / sim.control_period_s)
+    for _ in range(n):
+        sim.advance()
+    # after one time constant the force is 1 - 1/e of the step (±3 %: 1 ms hold of the arm force)
+    assert sim.measure()[6] == pytest.approx(10.0 * (1 - np.exp(-1)), rel=0.03)
+    for _ in range(300):
+        sim.advance()
+    assert sim.measure()[8] == pytest.approx(60.0, abs=0.01)  # saturation (e^-11 left)
+
+
+def test_safe_state_zeroes_assistance():
+    sim = PneuWrexSim()
+    sim.apply(np.array([20.0, 0.0, 0.0]))
+    sim.advance()
+    sim.enter_safe_state()
+    sim.apply(np.array([20.0, 0.0, 0.0]))
+    sim.advance()
+    assert np.all(sim.measure()[6:9] == 0.0)
+
+
+def test_aan_step_gives_pd_force_with_zero_amplitudes():
+    params = AdaptiveParams()
+    state = initial_state(params)
+    m = np.zeros(14)
+    m[:3] = (-0.1, 0.3, -0.2)
+    m[3:6] = (0.0, 0.0, -0.1)
+    m[6:9] = (-0.1, 0.3, -0.19)
+    force, state = step(state, m, params)
+    np.testing.assert_allclose(force, [0.0, 0.0, 70 * 0.01 + 7 * 0.1])
+    assert state.amplitudes[0, 2].max() > 0.0  # learns upward support
+
+
+def test_patient_without_error_slacks_with_its_own_forgetting():
+    params = PatientParams(fugl_meyer=66, noise_n=0.0)
+    state = initial_patient_state(0)
+    state.effort_n[2] = 20.0
+    m = np.zeros(12)
+    for _ in range(5000):
+        _, state = patient_step(state, m, params, active=True)
+    assert state.effort_n[2] == pytest.approx(20.0 * np.exp(-5.0 / 5.0), rel=1e-6)
+
+
+def test_patient_force_is_capped_by_ability():
+    params = PatientParams(fugl_meyer=33, noise_n=0.0)
+    m = np.zeros(12)
+    m[2] = -1.0  # a metre below the target
+    force, _ = patient_step(initial_patient_state(0), m, params, active=True)
+    assert np.linalg.norm(force) == pytest.approx(1.5 * 40.0 * 0.5)
+
+
+def test_trajectory_peak_speed_and_targets():
+    traj = build_trajectory("side_to_side")
+    speed = np.linalg.norm(traj.vel_m_s, axis=1)
+    assert speed.max() == pytest.approx(0.12, rel=1e-3)
+    assert np.ptp(traj.pos_m[:, 0]) == pytest.approx(0.30)
+    spatial = build_trajectory("spatial_tracking")
+    assert np.ptp(spatial.targets_m[:, 0]) == pytest.approx(0.55)
+    assert np.ptp(spatial.targets_m[:, 2]) == pytest.approx(0.13)
+
+
+def _run(driver, *, mode="aan_forgetting", seconds=3.0, learned=None, seed=3, fm=30.0):
+    program = driver.start_trial(
+        task="side_to_side", mode=mode, difficulty=0.5, duration_s=seconds, seed=seed,
+        patient={"fugl_meyer": fm}, learned_state=learned,
+    )  # fmt: skip
+    rows = [program.tick().copy() for _ in range(round(seconds * 1000))]
+    assert program.done
+    return program.outcome(), np.array(rows)
+
+
+def test_same_seed_same_trajectory_and_learned_state_round_trips():
+    driver = PneuWrexDriver()
+    out1, rows1 = _run(driver)
+    _out2, rows2 = _run(driver)
+    np.testing.assert_array_equal(rows1, rows2)
+    assert {"rms_error_m", "max_error_m", "mean_assist_pct_arm_weight"} <= set(out1.metrics)
+    restored, _ = _run(driver, seconds=0.001, learned=out1.learned_state)
+    before = np.array(out1.learned_state["spatial_single"])
+    after = np.array(restored.learned_state["spatial_single"])
+    fresh, _ = _run(driver, seconds=0.001)
+    prior = np.array(fresh.learned_state["spatial_single"])
+    assert np.abs(before - prior).max() > 0.05  # 3 s of learning moved the model
+    assert np.abs(after - before).max() < 5e-3  # restored: one more tick, not a reset
+
+
+def test_every_mode_runs_and_bad_arguments_are_value_errors():
+    driver = PneuWrexDriver()
+    for mode in MODES:
+        # FM 66: in backdrive a weaker patient cannot hold the 40 N arm and it falls to the stop
+        _outcome, rows = _run(driver, mode=mode, seconds=0.2, fm=66.0)
+        assert np.isfinite(rows).all(), mode
+    with pytest.raises(ValueError, match="mode"):
+        _run(driver, mode="nope")
+    with pytest.raises(ValueError, match="fugl_meyer"):
+        driver.start_trial(task="side_to_side", mode="backdrive", difficulty=0.5, duration_s=1,
+                           seed=0, patient={"fugl_meyer": 99}, learned_state=None)  # fmt: skip
+
+
+def test_estop_raises_safety_error():
+    driver = PneuWrexDriver()
+    program = driver.start_trial(task="side_to_side", mode="aan_forgetting", difficulty=0.5,
+                                 duration_s=1, seed=0, patient={}, learned_state=None)  # fmt: skip
+    program.tick()
+    driver.supervisor.request_stop("test")
+    with pytest.raises(SafetyError) as err:
+        program.tick()
+    assert err.value.reason == "estop"
+
+
+def _telemetry(seed: int, ticks: int = 1500) -> np.ndarray:
+    driver = PneuWrexDriver()
+    program = driver.start_trial(
+        task="side_to_side", mode="aan_forgetting", difficulty=0.5, duration_s=ticks / 1000,
+        seed=seed, patient={"fugl_meyer": 30}, learned_state=None,
+    )  # fmt: skip
+    return np.array([program.tick().copy() for _ in range(ticks)])
+
+
+def test_fresh_drivers_reproduce_a_seed_and_other_seeds_differ():
+    first, again, other = _telemetry(5), _telemetry(5), _telemetry(6)
+    np.testing.assert_array_equal(first, again)  # no state leaks between driver instances
+    assert not np.array_equal(first, other)  # the patient's motor noise follows the seed
