@@ -34,12 +34,9 @@ from protocols import ClinicKeys, StartTrial, TrialResult, decode, encode
 
 #: (device kind, task, mode, patient) of each benchmarked station.
 STATIONS = [
-    (
-        "theradrive",
-        "tracking",
-        "position_adaptive",
-        {"impairment_a": 0.3, "impairment_b": 2.0, "phase_rad": 1.0},
-    ),
+    ("theradrive", "tracking", "position_adaptive", {"impairment_a": 0.3, "impairment_b": 2.0}),
+    ("pneu_wrex", "side_to_side", "aan_forgetting", {"fugl_meyer": 35.0}),
+    ("adapt_wrist", "doorknob", "practice", {}),
 ]
 
 
@@ -87,7 +84,7 @@ def station_trial(
         station = StationConfig(id="bench", device=kind, clock=clock, scheduler_timeout_s=3600)
         clinic = ClinicConfig(name="bench", data_dir=Path(tmp), stations=(station,))
         keys = ClinicKeys(clinic.name)
-        runtime = StationRuntime(clinic, station, make_driver(kind), session)
+        runtime = StationRuntime(clinic, station, make_driver(kind, fast=clock == "fast"), session)
         results: list[TrialResult] = []
         sub = session.declare_subscriber(
             keys.station("bench", "trial"),

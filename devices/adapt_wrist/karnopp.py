@@ -1,0 +1,154 @@
+"""Functional task models of seed 000 §III-B: RFWR over modified Karnopp local models.
+
+Features (eq. 5 of seed 000, with the trailing 1 of eq. 1):
+x̃ = [sgn(vel_p), vel_p, sgn(vel_n), vel_n, ang_p, ang_n, 1], where vel_p = vel if vel > v else 0,
+vel_n = vel if vel < -v else 0 and ang_p / ang_n carry the angle when the velocity is positive /
+negative (the stiffness K_p / K_n of eq. 5). `stiffness=False` drops ang_p and ang_n, and
+`viscous=False` zeroes the viscous columns (eq. 13, the jar). Inside the zero-velocity band |vel|
+≤ v (Fig. 4) the tool sticks: it breaks away only when the hand torque passes the model's torque
+for moving in that direction at the band's edge, i.e. static friction D_p, D_n equal to the
+local Karnopp torque at ±v (the paper obtains D and v "empirically"; this is our choice).
+
+`TaskModel.desired_step` is eq. 7 of seed 000 with eq. 6's difficulty scaling: β_k × Diff
+(a scalar, or a vector multiplying β element-wise).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from devices.learners.rfwr import RfwrSnapshot
+
+__all__ = ["N_FEATURES", "TaskModel", "karnopp_features"]
+
+#: Length of the feature vector x̃ (eq. 5 plus the constant).
+N_FEATURES = 7
+
+
+def karnopp_features(
+    angle_rad: float,
+    velocity_rad_s: float,
+    band_rad_s: float,
+    *,
+    stiffness: bool = True,
+    viscous: bool = True,
+    out: np.ndarray | None = None,
+) -> np.ndarray:
+    """x̃ of eq. 5 (or eq. 13) of seed 000 at one state; zero-velocity band of width ±band."""
+    x = np.zeros(N_FEATURES) if out is None else out
+    x[:] = 0.0
+    x[6] = 1.0
+    if velocity_rad_s > band_rad_s:
+        x[0] = 1.0
+        x[1] = velocity_rad_s if viscous else 0.0
+        x[4] = angle_rad if stiffness else 0.0
+    elif velocity_rad_s < -band_rad_s:
+        x[2] = -1.0
+        x[3] = velocity_rad_s if viscous else 0.0
+        x[5] = angle_rad if stiffness else 0.0
+    return x
+
+
+class TaskModel:
+    """A learned 1-DOF tool: RFWR fields over the angle, Karnopp features, tool inertia."""
+
+    __slots__ = ("_dep", "_x", "band_rad_s", "fields", "inertia_kg_m2", "stiffness", "viscous")
+
+    def __init__(
+        self,
+        fields: RfwrSnapshot,
+        *,
+        inertia_kg_m2: float,
+        band_rad_s: float,
+        stiffness: bool,
+        viscous: bool,
+    ) -> None:
+        if inertia_kg_m2 <= 0.0 or band_rad_s <= 0.0:
+            raise ValueError(
+                f"inertia and band must be > 0, got {inertia_kg_m2} kg·m², {band_rad_s} rad/s"
+            )
+        self.fields = fields
+        self.inertia_kg_m2 = inertia_kg_m2
+        self.band_rad_s = band_rad_s
+        self.stiffness = stiffness
+        self.viscous = viscous
+        self._x = np.zeros(N_FEATURES)
+        self._dep = np.zeros(1)
+
+    def torque_nm(self, angle_rad: float, velocity_rad_s: float, diff=1.0) -> float:
+        """y(tsk, Diff) of eq. 6 of seed 000: the tool's torque without inertia."""
+        x = karnopp_features(
+            angle_rad,
+            velocity_rad_s,
+            self.band_rad_s,
+            stiffness=self.stiffness,
+            viscous=self.viscous,
+            out=self._x,
+        )
+        self._dep[0] = angle_rad
+        return self.fields.predict(self._dep, x, diff)
+
+    def _blend(self, angle_rad: float, diff) -> list[float]:
+        """β̄ × Diff at this angle (eq. 6), as floats; y = x̃ᵀ of it for any velocity."""
+        self._dep[0] = angle_rad
+        return (self.fields.blend(self._dep) * diff).tolist()
+
+    def _torque(self, b: list[float], angle_rad: float, velocity_rad_s: float) -> float:
+        """x̃ᵀβ̄ with x̃ of eq. 5 / 13 written out (the same sum as `torque_nm`, no arrays)."""
+        v = velocity_rad_s if self.viscous else 0.0
+        a = angle_rad if self.stiffness else 0.0
+        if velocity_rad_s > self.band_rad_s:
+            return b[6] + b[0] + b[1] * v + b[4] * a
+        if velocity_rad_s < -self.band_rad_s:
+            return b[6] - b[2] + b[3] * v + b[5] * a
+        return b[6]
+
+    def desired_step(
+        self,
+        angle_rad: float,
+        velocity_rad_s: float,
+        torque_nm: float,
+        period_s: float,
+        diff=1.0,
+    ) -> tuple[float, float, float]:
+        """Eq. 7 of seed 000: (ang_d, vel_d, acc_d) one period on from (angle, velocity).
+
+        The printed eq. 7 reads ang_d = vel_d Δt; the integral is ang_d = ang + vel_d Δt.
+        """
+        band, b = self.band_rad_s, self._blend(angle_rad, diff)
+        if abs(velocity_rad_s) <= band:
+            edge = band * (1.0 + 1.0e-6)  # just outside the band, where sliding begins
+            push = self._torque(b, angle_rad, edge)
+            pull = self._torque(b, angle_rad, -edge)
+            if torque_nm > push:
+                acc = (torque_nm - push) / self.inertia_kg_m2
+            elif torque_nm < pull:
+                acc = (torque_nm - pull) / self.inertia_kg_m2
+            else:
+                return angle_rad, 0.0, 0.0  # stuck: static friction holds (Fig. 4)
+        else:
+            acc = (torque_nm - self._torque(b, angle_rad, velocity_rad_s)) / self.inertia_kg_m2
+        velocity = velocity_rad_s + acc * period_s
+        if velocity_rad_s != 0.0 and velocity * velocity_rad_s < 0.0:
+            velocity, acc = 0.0, -velocity_rad_s / period_s  # friction stops, never reverses
+        return angle_rad + velocity * period_s, velocity, acc
+
+    def with_inertia(self, inertia_kg_m2: float) -> TaskModel:
+        """The same fields rendered with another tool inertia (the display's choice)."""
+        return TaskModel(
+            self.fields,
+            inertia_kg_m2=inertia_kg_m2,
+            band_rad_s=self.band_rad_s,
+            stiffness=self.stiffness,
+            viscous=self.viscous,
+        )
+
+    def to_json(self) -> dict:
+        """Plain data (for the report and the model file)."""
+        return {
+            "fields": self.fields.to_json(),
+            "inertia_kg_m2": self.inertia_kg_m2,
+            "band_rad_s": self.band_rad_s,
+            "stiffness": self.stiffness,
+            "viscous": self.viscous,
+        }

@@ -1,0 +1,111 @@
+"""Simulated patient side: the hand's torque about and push along the tool axis (pure numpy).
+
+Our model (the paper tests one healthy subject and gives no patient model). In each trial the
+patient's effort cap is capacity(task) × skill × (1 + noise·N(0, 1)); skill rises with the
+trials practised on that task, skill = 1 − `initial_deficit` · exp(−n / `learning_trials`).
+Within "go" and "back" the hand drives the tool along a 1.2 s minimum-jerk path to a goal with
+a PD law clipped at the effort cap, through a 50 ms muscle lag, plus 0.01 N·m tremor and an
+instantaneous intrinsic (muscle) damping: doorknob and faucet are turned to their far end and
+guided back (the hand stays on the tool while the spring returns it, so a released knob does
+not spin back at the robot's velocity cap), the jar is closed then opened, the doorbell is
+pushed with a force ramping at 40 N/s until the bell rings (or the cap is reached), then let go.
+
+Calibration (`PatientParams` defaults, see `CALIBRATION`): §IV of seed 000 reports the test
+failures out of ten at Diff = 1 only through eq. 14's allocation 56 / 25 / 9, which the error
+products 8·7, 5·5 and 3·3 give. The capacities are set so that, at the skill of the tests
+(about 35-45 trials of practice), the trial succeeds at Diff = 1 with probability about 0.25
+(jar), 0.5 (doorknob) and 0.7 (doorbell): the jar is the hardest task, as in the paper. The
+effort a trial needs at Diff = 1 was measured on the station by bisection (0.680 N·m doorknob,
+0.856 N·m jar, 14.86 N doorbell); capacity = need / (skill · (1 + noise · z_p)), skill 0.906
+(the mean over the tests), z_p the normal quantile of the failure probability. The faucet is
+not in §IV and keeps a plain 0.8 N·m. The hand's PD is stiff (15 N·m/rad) so that the effort
+cap, not the hand's compliance, limits how far a sticky jar turns.
+Performance therefore falls with difficulty (a stiffer, stickier tool stops the hand earlier)
+and rises with practice.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+__all__ = ["CALIBRATION", "GOALS_RAD", "Hand", "PatientParams", "skill"]
+
+#: (go, back) goal angles of the hand per rotary task.
+GOALS_RAD = {"doorknob": (-2.1, 0.0), "jar": (0.45, -0.35), "faucet": (1.55, 0.0)}
+#: Success probability at Diff = 1 in the tests that each capacity was calibrated for.
+CALIBRATION = {"jar": 0.25, "doorknob": 0.5, "doorbell": 0.7}
+_LAG_S, _TREMOR_NM, _RAMP_N_S, _MOVE_S = 0.05, 0.01, 40.0, 1.2
+
+
+class PatientParams(BaseModel):
+    """The simulated patient (see the module docstring); capacities at full skill."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    doorknob_capacity_nm: float = Field(0.75, gt=0.0)
+    jar_capacity_nm: float = Field(0.874, gt=0.0)
+    faucet_capacity_nm: float = Field(0.80, gt=0.0)
+    doorbell_capacity_n: float = Field(17.5, gt=0.0)
+    initial_deficit: float = Field(0.25, ge=0.0, lt=1.0)
+    learning_trials: float = Field(40.0, gt=0.0)
+    effort_noise: float = Field(0.12, ge=0.0)
+    hand_stiffness_nm_per_rad: float = Field(15.0, gt=0.0)
+    hand_damping_nm_s_per_rad: float = Field(0.5, ge=0.0)
+    intrinsic_damping_nm_s_per_rad: float = Field(0.08, ge=0.0)
+
+    def capacity(self, task: str) -> float:
+        """Effort cap at full skill: N·m for the rotary tasks, N for the doorbell."""
+        unit = "n" if task == "doorbell" else "nm"
+        return float(getattr(self, f"{task}_capacity_{unit}"))
+
+
+def skill(params: PatientParams, practice: int) -> float:
+    """Fraction of the capacity available after `practice` trials of the task."""
+    return 1.0 - params.initial_deficit * math.exp(-practice / params.learning_trials)
+
+
+class Hand:
+    """One trial of the hand on one task."""
+
+    def __init__(
+        self, params: PatientParams, task: str, practice: int, *, rng: np.random.Generator
+    ) -> None:
+        noise = 1.0 + params.effort_noise * float(rng.standard_normal())
+        self.effort = max(params.capacity(task) * skill(params, practice) * noise, 0.0)
+        self.task, self.params, self._rng = task, params, rng
+        self._output = 0.0
+        self._rang = False
+        self._phase, self._phase_t, self._start = "", 0.0, 0.0
+
+    def wrench(
+        self, phase: str, angle_rad: float, velocity_rad_s: float, period_s: float, *, bell: float
+    ) -> tuple[float, float]:
+        """(torque N·m, push N) for this period; `bell` is the doorbell's threshold in N."""
+        if self.task == "doorbell":
+            if phase == "go" and not self._rang:
+                self._output = min(self._output + _RAMP_N_S * period_s, self.effort)
+                self._rang = self._output >= bell
+            else:
+                self._output = max(self._output - 4 * _RAMP_N_S * period_s, 0.0)
+            return 0.0, self._output
+        target = 0.0
+        if phase != self._phase:
+            self._phase, self._phase_t, self._start = phase, 0.0, angle_rad
+        self._phase_t += period_s
+        if phase in ("go", "back"):
+            goal = GOALS_RAD[self.task][0 if phase == "go" else 1]
+            p = self.params
+            s = min(self._phase_t / _MOVE_S, 1.0)
+            reference = self._start + (goal - self._start) * (10 * s**3 - 15 * s**4 + 6 * s**5)
+            drive = p.hand_stiffness_nm_per_rad * (reference - angle_rad)
+            drive -= p.hand_damping_nm_s_per_rad * velocity_rad_s
+            target = min(max(drive, -self.effort), self.effort)
+        self._output += (target - self._output) * min(period_s / _LAG_S, 1.0)
+        tremor = _TREMOR_NM * float(self._rng.standard_normal()) if phase != "ready" else 0.0
+        # The muscles' own viscosity acts at once, without the neural lag: it is what keeps
+        # the lagged PD from ringing on a light, nearly frictionless tool (the jar at Diff 0.1).
+        intrinsic = self.params.intrinsic_damping_nm_s_per_rad * velocity_rad_s
+        return self._output + tremor - intrinsic, 0.0

@@ -1,0 +1,335 @@
+"""MuJoCo simulation of the ADAPT robot (seed 000 §II-B, §II-C) with its tool rack.
+
+Command layout (`apply`, 9 floats): ``[lift_a, yaw_a, pitch_a, roll_a, brake_lift, brake_yaw,
+brake_pitch, brake_roll, lock_valve]``: motor currents (A, clamped to each amplifier's limit),
+brakes engaged when > 0.5, the tool changer's pneumatic valve set to lock when > 0.5.
+
+Measurement layout (`measure`, 16 floats): ``[lift_m, yaw_rad, pitch_rad, roll_rad, f_x, f_y,
+f_z (N), t_x, t_y, t_z (N·m), lock_closed, tool_id, docked_slot, therapist_estop,
+patient_estop, frozen]``. Joint positions come from the encoders (quantised, 2^16 counts per
+turn on the wrist, 10 µm on the lift). The F/T channels are the wrench the tool applies to the
+sensor, signs flipped so that they read the hand's wrench on the tool, in the tool frame (x along
+the tool axis); they include the tool's weight and inertia (the program tares them) and white
+noise (0.05 N, 0.002 N·m). `tool_id` is read from the tool plate (0 when nothing is locked;
+`TOOL_IDS`), `docked_slot` is 1 + the rack slot whose tool plate is within 2 mm of the master
+plate (0 otherwise).
+
+Choices where the paper is silent: the roll drive (the task DOF) has 0.03 kg·m² armature, 0.8
+N·m Coulomb friction and 0.3 N·m·s/rad damping: hard to backdrive by hand. Its amplifier is not
+linear: torque = 2 N·m/A · i · (1 − 0.15 (i/i_max)²) (so the current models f1, f2 of eq. 9-10
+have something to learn). Brakes are MuJoCo friction loss raised to the holding torque.
+Safety (§II-C): e-stops (`press_estop`) and the hardware watchdog (no `apply` for more than
+`watchdog_periods` control periods) freeze the robot at once: all brakes on, currents zeroed,
+latched until `reset`. `reset` returns to the presentation posture and keeps the mounted tool.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import mujoco
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from devices.base import Device
+from gym_core.errors import PhysicsError
+
+__all__ = ["JOINTS", "MODEL_PATH", "RACK", "TOOL_IDS", "AdaptWristSim", "AdaptWristSimParams"]
+
+MODEL_PATH = Path(__file__).with_name("adapt_wrist.xml")
+#: Joint names in command / measurement order.
+JOINTS = ("lift", "wrist_yaw", "wrist_pitch", "wrist_roll")
+#: Tool in each rack slot at the start (six slots, four tools).
+RACK = ("doorknob", "jar", "doorbell", "faucet", None, None)
+#: Tool-plate ID of each tool.
+TOOL_IDS = {"doorknob": 1, "jar": 2, "doorbell": 3, "faucet": 4}
+_MASS_KG = {"doorknob": 0.15, "jar": 0.35, "doorbell": 0.2, "faucet": 0.25}
+_DOCK_TOLERANCE_M = 0.002
+_MAX_SPEED = 100.0
+_WRIST_COUNT_RAD = 2.0 * math.pi / 65536.0
+_COUNTS = np.array([1.0e-5, _WRIST_COUNT_RAD, _WRIST_COUNT_RAD, _WRIST_COUNT_RAD])
+
+
+class AdaptWristSimParams(BaseModel):
+    """Physical parameters of the simulated robot (choices in the module docstring)."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    physics_timestep_s: float = Field(0.0005, gt=0.0)
+    control_period_s: float = Field(0.001, gt=0.0)
+    current_limit_a: tuple[float, float, float, float] = (6.0, 6.0, 6.0, 5.0)
+    brake_holding: tuple[float, float, float, float] = (3000.0, 300.0, 300.0, 60.0)
+    slot_yaw_rad: tuple[float, ...] = (1.2, 1.6, 2.0, 2.4, 2.8, 3.2)
+    slot_lift_m: float = -0.2
+    slot_pitch_rad: float = math.pi / 2
+    valve_time_s: float = Field(0.25, gt=0.0)
+    amplifier_droop: float = Field(0.15, ge=0.0, lt=0.5)
+    force_noise_n: float = Field(0.05, ge=0.0)
+    torque_noise_nm: float = Field(0.002, ge=0.0)
+    watchdog_periods: int = Field(20, gt=0)
+
+
+class AdaptWristSim(Device):
+    """The ADAPT robot, tool changer and rack in MuJoCo (layouts in the module docstring)."""
+
+    #: Length of the `apply` command.
+    command_size = 9
+
+    def __init__(self, params: AdaptWristSimParams | None = None) -> None:
+        self.params = p = params or AdaptWristSimParams()
+        substeps = p.control_period_s / p.physics_timestep_s
+        if abs(substeps - round(substeps)) > 1e-9 or round(substeps) < 1:
+            raise ValueError(
+                "control_period_s / physics_timestep_s must be a whole number, got "
+                f"{p.control_period_s} / {p.physics_timestep_s} = {substeps}"
+            )
+        self._substeps = round(substeps)
+        self.control_period_s = p.control_period_s
+        self._model = mujoco.MjModel.from_xml_path(str(MODEL_PATH))
+        self._model.opt.timestep = p.physics_timestep_s
+        self._data = mujoco.MjData(self._model)
+        m = self._model
+        self._qadr = np.array([m.joint(j).qposadr[0] for j in JOINTS])
+        self._vadr = np.array([m.joint(j).dofadr[0] for j in JOINTS])
+        self._base_friction = m.dof_frictionloss[self._vadr].copy()
+        self._limits = np.asarray(p.current_limit_a, dtype=float)
+        self._noise = np.repeat([p.force_noise_n, p.torque_noise_nm], 3)
+        self._brakes_on = np.zeros(4, dtype=bool)
+        self._mount = m.body("tool_mount").id
+        self._ft_site = m.site("ft_site").id
+        self._master = m.site("master_site").id
+        self._slot_bodies = [m.body(f"slot_{k}").id for k in range(6)]
+        self._nominal_slot_pos = self._place_rack()
+        self._dock_z_m = float(self._nominal_slot_pos[0, 2] + 0.05)
+        self.rack: list[str | None] = list(RACK)
+        self.mounted: str | None = None
+        self._lock_fault = False
+        self._measurement = np.zeros(16)
+        self._command = np.zeros(9)
+        self._rng = np.random.default_rng(0)
+        self.reset(rng=np.random.default_rng(0))
+
+    # -- geometry -----------------------------------------------------------------------------
+    def slot_pose(self, slot: int, *, lift_offset_m: float = 0.0) -> np.ndarray:
+        """Joint positions that dock the master plate on `slot` (raised by `lift_offset_m`)."""
+        p = self.params
+        return np.array(
+            [p.slot_lift_m + lift_offset_m, p.slot_yaw_rad[slot], p.slot_pitch_rad, 0.0]
+        )
+
+    def present_pose(self) -> np.ndarray:
+        """Joint positions that present a tool to the patient (tool axis along world x)."""
+        return np.zeros(4)
+
+    def _place_rack(self) -> np.ndarray:
+        m, d = self._model, self._data
+        positions = np.zeros((6, 3))
+        for k, body in enumerate(self._slot_bodies):
+            d.qpos[self._qadr] = self.slot_pose(k)
+            mujoco.mj_kinematics(m, d)
+            positions[k] = d.site_xpos[self._master]
+            m.body_pos[body] = positions[k]
+        return positions
+
+    def displace_slot(self, slot: int, offset_m: np.ndarray) -> None:
+        """Knock a rack slot out of place (fault injection; `reset` does not undo it)."""
+        self._model.body_pos[self._slot_bodies[slot]] = self._nominal_slot_pos[slot] + offset_m
+
+    def restore_rack(self) -> None:
+        """Put every slot back at its nominal place."""
+        for k, body in enumerate(self._slot_bodies):
+            self._model.body_pos[body] = self._nominal_slot_pos[k]
+
+    # -- Device interface ---------------------------------------------------------------------
+    def reset(self, *, rng: np.random.Generator) -> None:
+        """Presentation posture, brakes on all but the roll drive, latch cleared; tool kept."""
+        d = self._data
+        mujoco.mj_resetData(self._model, d)
+        d.qpos[self._qadr] = self.present_pose()
+        self._rng = rng
+        self._frozen = False
+        self._estops = [False, False]
+        self._lock_cmd = self.mounted is not None
+        self._valve_timer = 0.0
+        self._idle_periods = 0
+        self._ft_fault: str | None = None
+        self._encoder_fault = 0.0
+        self._command[:] = 0.0
+        self._command[4:7] = 1.0
+        self._command[8] = float(self._lock_cmd)
+        self._hand = np.zeros(2)
+        self._set_tool_mass()
+        self._brakes(self._command[4:8])
+        mujoco.mj_forward(self._model, d)
+        self._update_measurement()
+
+    def measure(self) -> np.ndarray:
+        """Sensor readings (layout in the module docstring); valid until the next `advance`."""
+        return self._measurement
+
+    def apply(self, command: np.ndarray) -> None:
+        """Currents, brakes and valve for the next period (ignored once frozen)."""
+        self._idle_periods = 0
+        if self._frozen:
+            return
+        self._command[:] = command
+        limits = self._limits
+        current = np.minimum(np.maximum(self._command[:4], -limits), limits)
+        roll = float(current[3])
+        current[3] = roll * (1.0 - self.params.amplifier_droop * (roll / limits[3]) ** 2)
+        self._data.ctrl[:4] = current
+        brakes = tuple((self._command[4:8] > 0.5).tolist())
+        if brakes != self._brakes_key:
+            self._brakes(self._command[4:8])
+
+    def advance(self) -> None:
+        """One control period: valve, hand wrench, physics substeps, watchdog, sensors."""
+        self._idle_periods += 1
+        if self._idle_periods > self.params.watchdog_periods:
+            self.enter_safe_state()  # the hardware watchdog: the computer stopped commanding
+        self._run_valve()
+        d = self._data
+        axis = d.xmat[self._mount, 0::3]  # the tool axis (x of the mount frame) in the world
+        d.xfrc_applied[self._mount, :3] = axis * self._hand[1]
+        d.xfrc_applied[self._mount, 3:] = axis * self._hand[0]
+        mujoco.mj_step(self._model, d, self._substeps)
+        if not np.abs(d.qvel).max() < _MAX_SPEED:  # also False for NaN
+            raise PhysicsError(f"simulation diverged at t = {d.time:.4f} s: qvel = {d.qvel}")
+        self._update_measurement()
+
+    def enter_safe_state(self) -> None:
+        """Freeze: all four brakes on, currents zero, latched until `reset` (§II-C)."""
+        self._frozen = True
+        self._data.ctrl[:] = 0.0
+        self._command[:4] = 0.0
+        self._command[4:8] = 1.0
+        self._brakes(self._command[4:8])
+
+    @property
+    def time_s(self) -> float:
+        """Simulated time since `reset`, in seconds."""
+        return float(self._data.time)
+
+    # -- simulation side ----------------------------------------------------------------------
+    @property
+    def frozen(self) -> bool:
+        """True while the safe state is latched."""
+        return self._frozen
+
+    @property
+    def brakes_engaged(self) -> tuple[bool, ...]:
+        """Which of the four brakes are on."""
+        return tuple(bool(b > 0.5) for b in self._command[4:8])
+
+    @property
+    def joint_positions(self) -> np.ndarray:
+        """True joint positions (simulation truth, for the patient side and tests)."""
+        return self._data.qpos[self._qadr].copy()
+
+    @property
+    def roll_angle_rad(self) -> float:
+        """True angle of the task DOF (simulation truth, for the patient side)."""
+        return float(self._data.qpos[self._qadr[3]])
+
+    @property
+    def roll_velocity_rad_s(self) -> float:
+        """True velocity of the task DOF (simulation truth, for the patient side)."""
+        return float(self._data.qvel[self._vadr[3]])
+
+    def set_hand(self, *, torque_nm: float, force_n: float) -> None:
+        """The patient's wrench on the tool: torque about and push along the tool axis."""
+        self._hand[0], self._hand[1] = torque_nm, force_n
+
+    def press_estop(self, which: str) -> None:
+        """Press the therapist's ("therapist") or the patient's ("patient") e-stop button."""
+        self._estops[("therapist", "patient").index(which)] = True
+        self.enter_safe_state()  # hardwired: the brakes come on without the computer
+        self._update_measurement()
+
+    def fail_next_lock(self) -> None:
+        """Make the next lock attempt fail (fault injection)."""
+        self._lock_fault = True
+
+    def swap_rack(self, slot_a: int, slot_b: int) -> None:
+        """Swap the tools in two rack slots (fault injection: a wrongly racked tool)."""
+        self.rack[slot_a], self.rack[slot_b] = self.rack[slot_b], self.rack[slot_a]
+        self._set_tool_mass()
+
+    def inject_sensor_fault(self, kind: str) -> None:
+        """Fail a sensor: "ft_nan", "ft_frozen" (stuck reading) or "encoder_jump"."""
+        if kind == "encoder_jump":
+            self._encoder_fault = 0.5
+        elif kind in ("ft_nan", "ft_frozen"):
+            self._ft_fault = kind
+        else:
+            raise ValueError(f"unknown fault {kind!r}")
+
+    def _brakes(self, engaged: np.ndarray) -> None:
+        self._brakes_on = engaged > 0.5
+        self._brakes_key = tuple(self._brakes_on.tolist())
+        holding = np.where(engaged > 0.5, self.params.brake_holding, self._base_friction)
+        self._model.dof_frictionloss[self._vadr] = holding
+
+    def _docked_slot(self) -> int:
+        if self._data.site_xpos[self._master, 2] > self._dock_z_m:
+            return -1  # far above the rack (the common case, checked cheaply)
+        master = self._data.site_xpos[self._master]
+        gap = np.linalg.norm(self._model.body_pos[self._slot_bodies] - master, axis=1)
+        k = int(np.argmin(gap))
+        return k if gap[k] < _DOCK_TOLERANCE_M else -1
+
+    def _run_valve(self) -> None:
+        wanted = self._command[8] > 0.5
+        if wanted == self._lock_cmd:
+            return
+        self._valve_timer += self.control_period_s
+        if self._valve_timer + 1e-9 < self.params.valve_time_s:
+            return
+        self._valve_timer = 0.0
+        if wanted and self._lock_fault:
+            self._lock_fault = False
+            return  # the plates do not latch (low air pressure): the lock sensor stays off
+        self._lock_cmd = wanted
+        slot = self._docked_slot()
+        if slot < 0:
+            return  # nothing between the plates: the valve moves, no tool changes hands
+        if wanted and self.mounted is None and self.rack[slot] is not None:
+            self.mounted, self.rack[slot] = self.rack[slot], None
+        elif not wanted and self.mounted is not None and self.rack[slot] is None:
+            self.rack[slot], self.mounted = self.mounted, None
+        self._set_tool_mass()
+
+    def _set_tool_mass(self) -> None:
+        m = self._model
+        mass = _MASS_KG.get(self.mounted, 0.01) if self.mounted else 0.01
+        m.body_mass[self._mount] = mass
+        m.body_inertia[self._mount] = mass * np.array([2.5e-4, 4e-4, 4e-4]) / 0.2
+        for tool in TOOL_IDS:
+            m.geom(f"mounted_{tool}").rgba[3] = 1.0 if tool == self.mounted else 0.0
+        for k, tool in enumerate(self.rack):
+            if k < 4:
+                m.geom(f"rack_{k}").rgba[3] = 1.0 if tool is not None else 0.0
+        # mj_setConst recomputes the cached mass terms at qpos0 and leaves qpos0 in the data:
+        # keep the state across it.
+        d = self._data
+        qpos, qvel, time_s = d.qpos.copy(), d.qvel.copy(), d.time
+        mujoco.mj_setConst(m, d)
+        d.qpos[:], d.qvel[:], d.time = qpos, qvel, time_s
+        mujoco.mj_forward(m, d)
+
+    def _update_measurement(self) -> None:
+        d, out = self._data, self._measurement
+        out[0:4] = np.round(d.qpos[self._qadr] / _COUNTS) * _COUNTS
+        if self._encoder_fault:
+            out[3] += self._encoder_fault
+        if self._ft_fault != "ft_frozen":
+            out[4:10] = self._rng.standard_normal(6) * self._noise - d.sensordata[0:6]
+        if self._ft_fault == "ft_nan":
+            out[4:10] = np.nan
+        locked_tool = self.mounted if self._lock_cmd else None
+        out[10] = float(self._lock_cmd)
+        out[11] = float(TOOL_IDS[locked_tool]) if locked_tool else 0.0
+        out[12] = float(self._docked_slot() + 1)
+        out[13], out[14] = float(self._estops[0]), float(self._estops[1])
+        out[15] = float(self._frozen)

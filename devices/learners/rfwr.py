@@ -1,0 +1,247 @@
+"""Receptive field weighted regression (RFWR), Schaal and Atkeson 1998 (reference [45] of seed 000).
+
+Prediction, eq. 1-2 of seed 000: y = Σ w_k y_k / Σ w_k with y_k = x̃ᵀβ_k and Gaussian weights
+w_k = exp(-½ (x_dep - c_k)ᵀ D_k (x_dep - c_k)). The regression features x̃ (here: the modified
+Karnopp features of eq. 3-5 of seed 000, with a trailing 1) and the dependency inputs x_dep (here:
+the angle) are given separately, so any local linear basis fits in.
+
+Learning is incremental and uses only local information, as in [45]:
+* each receptive field updates β_k by weighted recursive least squares with a forgetting factor
+  λ annealed towards `forgetting_final` (its inverse covariance P_k);
+* a new receptive field is created at x_dep when no field is activated above `w_gen`;
+* when two fields are both activated above `w_prune`, the one with the larger distance metric
+  (the narrower one) is pruned;
+* the distance metric D_k = diag(M_k²) descends the gradient of the penalised leave-one-out
+  cost J = Σ w e_cv² / W + γ Σ D², with the memory traces W, E, H, R of [45] approximating the
+  leave-one-out error incrementally. The metric is diagonal (a choice [45] allows); each step
+  of M is limited to 10 % of M for robustness on the first, poorly fitted data.
+
+Pure numpy; `Rfwr` holds the mutable learner, `RfwrSnapshot` an immutable copy for prediction.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+__all__ = ["Rfwr", "RfwrParams", "RfwrSnapshot"]
+
+_ACTIVE_W = 1.0e-3  # fields below this activation are neither updated nor used
+
+
+class RfwrParams(BaseModel):
+    """Meta-parameters of RFWR (names after [45])."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    n_features: int = Field(gt=0)
+    n_dep: int = Field(gt=0)
+    init_d: tuple[float, ...] = Field(min_length=1)
+    w_gen: float = Field(0.1, gt=0.0, lt=1.0)
+    w_prune: float = Field(0.9, gt=0.0, lt=1.0)
+    init_p: float = Field(100.0, gt=0.0)
+    forgetting_init: float = Field(0.99, gt=0.0, le=1.0)
+    forgetting_final: float = Field(0.9999, gt=0.0, le=1.0)
+    forgetting_anneal: float = Field(0.999, ge=0.0, lt=1.0)
+    metric_rate: float = Field(0.0, ge=0.0)
+    penalty: float = Field(1.0e-7, ge=0.0)
+    max_fields: int = Field(200, gt=0)
+
+
+class RfwrSnapshot:
+    """Frozen receptive fields; `predict` is the cheap call of the control loop."""
+
+    __slots__ = ("_centre_1d", "_half_d", "_neg_half_d_1d", "betas", "centres", "metrics")
+
+    def __init__(self, centres: np.ndarray, metrics: np.ndarray, betas: np.ndarray) -> None:
+        self.centres = np.array(centres, dtype=float)
+        self.metrics = np.array(metrics, dtype=float)
+        self.betas = np.array(betas, dtype=float)
+        if self.centres.shape[0] == 0:
+            raise ValueError("an RFWR snapshot needs at least one receptive field")
+        self._half_d = 0.5 * self.metrics
+        for array in (self.centres, self.metrics, self.betas, self._half_d):
+            array.setflags(write=False)
+        # The common 1-D case, precomputed: w = exp(−½ D (x − c)²) with no axis reduction.
+        self._centre_1d = self.centres[:, 0].copy() if self.centres.shape[1] == 1 else None
+        self._neg_half_d_1d = -self._half_d[:, 0] if self.centres.shape[1] == 1 else None
+
+    @property
+    def n_fields(self) -> int:
+        """Number of receptive fields."""
+        return self.centres.shape[0]
+
+    def weights(self, x_dep: np.ndarray) -> np.ndarray:
+        """Activation w_k of every field at `x_dep` (eq. 2 of seed 000), in [0, 1]."""
+        if self._centre_1d is not None:
+            diff = float(x_dep[0]) - self._centre_1d
+            return np.exp(diff * diff * self._neg_half_d_1d)
+        diff = x_dep - self.centres
+        return np.exp(-(diff * diff * self._half_d).sum(axis=1))
+
+    def blend(self, x_dep: np.ndarray) -> np.ndarray:
+        """β̄ = Σ w_k β_k / Σ w_k at `x_dep`, so that y of eq. 1 is x̃ᵀβ̄ for any features x̃.
+
+        One call serves every feature vector at the same `x_dep` (the Karnopp model evaluates
+        both band edges at one angle): the weights are computed once.
+        """
+        w = self.weights(x_dep)
+        total = float(w.sum())
+        if total < 1.0e-12:
+            # Far outside every field: the nearest field extrapolates (keeps y finite).
+            return self.betas[int(np.argmin(np.abs(x_dep - self.centres).sum(axis=1)))]
+        return (w @ self.betas) / total
+
+    def predict(
+        self, x_dep: np.ndarray, features: np.ndarray, scale: np.ndarray | float = 1.0
+    ) -> float:
+        """y of eq. 1 (eq. 6 of seed 000 with β_k multiplied element-wise by `scale`)."""
+        return float(self.blend(x_dep) @ (features * scale))
+
+    def to_json(self) -> dict:
+        """Plain lists, for files and the patient history."""
+        return {
+            "centres": self.centres.tolist(),
+            "metrics": self.metrics.tolist(),
+            "betas": self.betas.tolist(),
+        }
+
+    @classmethod
+    def from_json(cls, data: dict) -> RfwrSnapshot:
+        """Inverse of `to_json`."""
+        return cls(
+            np.asarray(data["centres"]), np.asarray(data["metrics"]), np.asarray(data["betas"])
+        )
+
+
+class Rfwr:
+    """The incremental learner: `update` one sample at a time, `snapshot` to predict."""
+
+    def __init__(self, params: RfwrParams) -> None:
+        if len(params.init_d) != params.n_dep:
+            raise ValueError(f"init_d must have n_dep={params.n_dep} values, got {params.init_d}")
+        self.params = params
+        p, d = params.n_features, params.n_dep
+        self._c = np.zeros((0, d))
+        self._m = np.zeros((0, d))
+        self._beta = np.zeros((0, p))
+        self._p = np.zeros((0, p, p))
+        self._traces = {
+            "W": np.zeros(0),
+            "E": np.zeros(0),
+            "H": np.zeros((0, p)),
+            "R": np.zeros((0, p, p)),
+        }
+        self._lambda = np.zeros(0)
+        self.created = 0
+        self.pruned = 0
+
+    @property
+    def n_fields(self) -> int:
+        """Number of receptive fields now."""
+        return self._c.shape[0]
+
+    def snapshot(self) -> RfwrSnapshot:
+        """An immutable copy of the fields for prediction."""
+        return RfwrSnapshot(self._c, self._m**2, self._beta)
+
+    def update(self, x_dep: np.ndarray, features: np.ndarray, y: float) -> None:
+        """Learn one sample: create, update and prune receptive fields (rules of [45])."""
+        x_dep = np.asarray(x_dep, dtype=float)
+        features = np.asarray(features, dtype=float)
+        if not (np.all(np.isfinite(x_dep)) and np.all(np.isfinite(features)) and np.isfinite(y)):
+            raise ValueError("RFWR sample must be finite")
+        w = self.snapshot_weights(x_dep)
+        if w.size == 0 or w.max() < self.params.w_gen:
+            self._create(x_dep)
+            w = self.snapshot_weights(x_dep)
+        active = np.flatnonzero(w > _ACTIVE_W)
+        self._update_fields(active, w[active], x_dep, features, float(y))
+        self._prune(self.snapshot_weights(x_dep))
+
+    def snapshot_weights(self, x_dep: np.ndarray) -> np.ndarray:
+        """Activation of every current field at `x_dep`."""
+        diff = x_dep - self._c
+        return np.exp(-0.5 * np.einsum("kd,kd->k", diff * self._m**2, diff))
+
+    def _create(self, x_dep: np.ndarray) -> None:
+        if self.n_fields >= self.params.max_fields:
+            return
+        p = self.params.n_features
+        nearest = int(np.argmin(np.abs(self._c - x_dep).sum(axis=1))) if self.n_fields else None
+        beta = self._beta[nearest] if nearest is not None else np.zeros(p)
+        self._c = np.vstack([self._c, x_dep])
+        self._m = np.vstack([self._m, np.sqrt(np.asarray(self.params.init_d))])
+        self._beta = np.vstack([self._beta, beta])
+        self._p = np.concatenate([self._p, (np.eye(p) * self.params.init_p)[None]])
+        traces = self._traces
+        traces["W"] = np.append(traces["W"], 1.0e-10)
+        traces["E"] = np.append(traces["E"], 0.0)
+        traces["H"] = np.vstack([traces["H"], np.zeros(p)])
+        traces["R"] = np.concatenate([traces["R"], np.zeros((1, p, p))])
+        self._lambda = np.append(self._lambda, self.params.forgetting_init)
+        self.created += 1
+
+    def _update_fields(
+        self, idx: np.ndarray, w: np.ndarray, x_dep: np.ndarray, x: np.ndarray, y: float
+    ) -> None:
+        prm, lam = self.params, self._lambda[idx]
+        P = self._p[idx]
+        e_cv = y - self._beta[idx] @ x
+        px = P @ x
+        denom = lam / w + px @ x
+        P = (P - np.einsum("ki,kj->kij", px, px) / denom[:, None, None]) / lam[:, None, None]
+        px_new = P @ x
+        beta = self._beta[idx] + (w * e_cv)[:, None] * px_new
+        self._p[idx], self._beta[idx] = P, beta
+        if prm.metric_rate > 0.0:
+            self._update_metric(idx, w, x_dep, x, y, e_cv, px_new, lam)
+        self._lambda[idx] = prm.forgetting_anneal * lam + (1.0 - prm.forgetting_anneal) * (
+            prm.forgetting_final
+        )
+
+    def _update_metric(self, idx, w, x_dep, x, y, e_cv, px, lam) -> None:
+        tr, prm = self._traces, self.params
+        h = np.clip(w * (px @ x), 0.0, 0.99)
+        tr["W"][idx] = lam * tr["W"][idx] + w
+        tr["E"][idx] = lam * tr["E"][idx] + w * e_cv**2
+        W, e = tr["W"][idx], y - self._beta[idx] @ x
+        # dJ1/dw of the incremental leave-one-out cost of [45] (traces before this sample).
+        dj_dw = (
+            -tr["E"][idx] / W**2
+            + (
+                e_cv**2
+                - 2.0 * e * np.einsum("ki,ki->k", px, tr["H"][idx])
+                - 2.0 * np.einsum("ki,kij,kj->k", px, tr["R"][idx], px)
+            )
+            / W
+        )
+        tr["H"][idx] = lam[:, None] * tr["H"][idx] + (w * e_cv / (1.0 - h))[:, None] * x
+        tr["R"][idx] = lam[:, None, None] * tr["R"][idx] + (
+            (w**2 * e_cv**2 / (1.0 - h))[:, None, None] * np.outer(x, x)[None]
+        )
+        M = self._m[idx]
+        dw_dm = -(w[:, None]) * M * (x_dep - self._c[idx]) ** 2
+        grad = dj_dw[:, None] * dw_dm + (w / W)[:, None] * 4.0 * prm.penalty * M**3
+        step = np.clip(prm.metric_rate * grad, -0.1 * M, 0.1 * M)
+        self._m[idx] = M - step
+
+    def _prune(self, w: np.ndarray) -> None:
+        hot = np.flatnonzero(w > self.params.w_prune)
+        if hot.size < 2:
+            return
+        # Of two overlapping fields, the narrower (larger |D|) goes ([45]).
+        dets = np.prod(self._m[hot] ** 2, axis=1)
+        self._drop(int(hot[int(np.argmax(dets))]))
+        self.pruned += 1
+
+    def _drop(self, k: int) -> None:
+        keep = np.arange(self.n_fields) != k
+        self._c, self._m, self._beta, self._p = (
+            self._c[keep],
+            self._m[keep],
+            self._beta[keep],
+            self._p[keep],
+        )
+        self._lambda = self._lambda[keep]
+        self._traces = {name: value[keep] for name, value in self._traces.items()}
