@@ -41,24 +41,37 @@ STATIONS = [
 
 
 def tick_cost_us(kind: str, task: str, mode: str, patient: dict, ticks: int = 20_000) -> dict:
-    """Mean and spread of the program's cost per tick, in microseconds."""
+    """Mean and spread of the program's cost per tick, in microseconds.
+
+    Timed in batches of 1000 ticks; a trial that ends (ADAPT trials end with their task) is
+    replaced by the next one outside the timing.
+    """
     driver = make_driver(kind)
-    program = driver.start_trial(
-        task=task,
-        mode=mode,
-        difficulty=1.0,
-        duration_s=ticks * driver.device.control_period_s + 1.0,
-        seed=0,
-        patient=patient,
-        learned_state=None,
-    )
-    batch = 1000
+
+    def new_program():  # type: ignore[no-untyped-def]
+        return driver.start_trial(
+            task=task,
+            mode=mode,
+            difficulty=1.0,
+            duration_s=ticks * driver.device.control_period_s + 1.0,
+            seed=0,
+            patient=patient,
+            learned_state=None,
+        )
+
+    program = new_program()
     per_batch = []
-    for _ in range(ticks // batch):
-        start = time.perf_counter()
-        for _ in range(batch):
-            program.tick()
-        per_batch.append((time.perf_counter() - start) / batch * 1e6)
+    for _ in range(ticks // 1000):
+        elapsed, done = 0.0, 0
+        while done < 1000:
+            if program.done:
+                program = new_program()
+            start = time.perf_counter()
+            while done < 1000 and not program.done:
+                program.tick()
+                done += 1
+            elapsed += time.perf_counter() - start
+        per_batch.append(elapsed / 1000 * 1e6)
     values = np.array(per_batch)
     return {
         "mean": float(values.mean()),
@@ -81,7 +94,7 @@ def station_trial(
 ) -> dict:
     """Run one trial on a whole station; return the loop metrics it reported."""
     with tempfile.TemporaryDirectory() as tmp, _local_session() as session:
-        station = StationConfig(id="bench", device=kind, clock=clock, scheduler_timeout_s=3600)
+        station = StationConfig(id="bench", device=kind, clock=clock)
         clinic = ClinicConfig(name="bench", data_dir=Path(tmp), stations=(station,))
         keys = ClinicKeys(clinic.name)
         runtime = StationRuntime(clinic, station, make_driver(kind, fast=clock == "fast"), session)
@@ -112,6 +125,11 @@ def station_trial(
         return results[0].metrics
 
 
+def _sim_s(metrics: dict) -> float:
+    """Device time a trial ran (an ADAPT trial ends with its task, before `duration_s`)."""
+    return metrics["loop_ticks"] * 1e-3
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--realtime-s", type=float, default=60.0)
@@ -134,9 +152,9 @@ def main() -> None:
         )
         lines.append(
             f"| {kind} ({mode}) | {cost['mean']:.1f} | {cost['p50']:.1f} / {cost['max']:.1f} "
-            f"| {fast['loop_realtime_factor']:.1f}x over {args.fast_s:.0f} s "
+            f"| {fast['loop_realtime_factor']:.1f}x over {_sim_s(fast):.0f} s "
             f"| {real['loop_lateness_p50_us']:.0f} / {real['loop_lateness_p99_us']:.0f} / "
-            f"{real['loop_lateness_max_us']:.0f} over {args.realtime_s:.0f} s "
+            f"{real['loop_lateness_max_us']:.0f} over {_sim_s(real):.0f} s "
             f"| {real['loop_overruns']:.0f} |"
         )
     table = "\n".join(lines)

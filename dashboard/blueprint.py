@@ -86,7 +86,8 @@ def _pneu_wrex_tab(station: StationConfig) -> rrb.Container:
                 "human_fz_n",
             ),
             rrb.TimeSeriesView(
-                name="Per trial: assistance (% arm weight), error", origin=f"{base}/trials"
+                name="Per trial: assistance (% arm weight), error, effective gains (eq. 19)",
+                origin=f"{base}/trials",
             ),
         ),
         rrb.Vertical(

@@ -41,6 +41,7 @@ from devices.base import Device, StationDriver, TrialOutcome, TrialProgram
 from devices.pneu_wrex.control import (
     AdaptiveParams,
     TimeBasis,
+    effective_gains,
     initial_state,
     step,
     support_prior,
@@ -196,6 +197,12 @@ class _Program(TrialProgram):
             "final_vertical_error_m": s[6] / nw,
             "completed_fraction": self._tick / max(self._ticks, 1),
         }
+        if self._params is not None and self._params.spatial:
+            # Eq. 18-19 of seed 002 at the protocol's start point: what the dashboard shows.
+            gains = effective_gains(self._params, self._params.grid.values(self._traj.pos_m[0]))
+            metrics["effective_gain_gp_n_per_m"] = gains.gp_n_per_m
+            metrics["effective_gain_gi_n_per_m_s"] = gains.gi_n_per_m_s
+            metrics["effective_gain_gd_n_s_per_m"] = gains.gd_n_s_per_m
         learned = dict(self._learned)
         learned["schema"] = _SCHEMA
         if self._state is not None:
