@@ -125,6 +125,20 @@ def station_trial(
         return results[0].metrics
 
 
+def rfwr_prediction_us(calls: int = 20_000) -> dict[str, float]:
+    """Cost of one learned task-model torque (RFWR blend + Karnopp features), per ADAPT task."""
+    from devices.adapt_wrist.identification import load_models
+
+    costs = {}
+    for task, model in load_models().tasks.items():
+        angles = np.linspace(-1.5, 0.2, calls)
+        start = time.perf_counter()
+        for angle in angles:
+            model.torque_nm(float(angle), 0.3)
+        costs[task] = (time.perf_counter() - start) / calls * 1e6
+    return costs
+
+
 def _sim_s(metrics: dict) -> float:
     """Device time a trial ran (an ADAPT trial ends with its task, before `duration_s`)."""
     return metrics["loop_ticks"] * 1e-3
@@ -157,6 +171,12 @@ def main() -> None:
             f"{real['loop_lateness_max_us']:.0f} over {_sim_s(real):.0f} s "
             f"| {real['loop_overruns']:.0f} |"
         )
+    rfwr = rfwr_prediction_us()
+    lines += [
+        "",
+        "ADAPT task models, one torque prediction (RFWR over Karnopp local models), in us: "
+        + ", ".join(f"{task} {cost:.1f}" for task, cost in rfwr.items()),
+    ]
     table = "\n".join(lines)
     print(table)
     if args.out:
