@@ -172,7 +172,32 @@ def patients_add(
     )
     with HistoryStore(load_config(config).history_path) as store:
         store.put_patient(record)
+        if fugl_meyer is not None:
+            store.record_assessment(_assessment(patient_id, fugl_meyer, "at registration"))
     console.print(f"patient {patient_id} registered")
+
+
+@patients_app.command("assess")
+def patients_assess(
+    patient_id: str,
+    fugl_meyer: Annotated[int, typer.Option(help="Upper-limb Fugl-Meyer score, 0-66.")],
+    note: Annotated[str, typer.Option(help="Free text for the record.")] = "",
+    config: ConfigOpt = Path("clinic.toml"),
+) -> None:
+    """Record an assessment (the history keeps every one; the latest is the current score)."""
+    from .history import HistoryStore
+
+    with HistoryStore(load_config(config).history_path) as store:
+        store.record_assessment(_assessment(patient_id, fugl_meyer, note))
+    console.print(f"{patient_id}: Fugl-Meyer {fugl_meyer} recorded")
+
+
+def _assessment(patient_id: str, score: int, note: str):  # type: ignore[no-untyped-def]
+    from protocols import Assessment
+
+    from .runtime import utc_now
+
+    return _validated(Assessment, patient_id=patient_id, score=score, at=utc_now(), note=note)
 
 
 @patients_app.command("list")
@@ -206,9 +231,10 @@ def patients_show(
         print(history.patient.model_dump_json(indent=2))
         return
     console.print(history.patient.model_dump())
-    console.print(
-        f"{len(history.trials)} trial(s); learned state for {sorted(history.learned_state)}"
-    )
+    for a in history.assessments:
+        console.print(f"  {a.at}  Fugl-Meyer {a.score}  {a.note}")
+    learned = sorted(history.learned_state)
+    console.print(f"{len(history.trials)} trial(s); learned state for {learned}")
 
 
 @history_app.command("show")

@@ -1,6 +1,6 @@
 """The patient-history store: one SQLite file (WAL), idempotent by trial id.
 
-Patient history = the patient, their trials, their sessions, their safety events, and the
+Patient history = the patient, their assessments, trials, sessions, safety events, and the
 adaptive state each controller learned for them, per device kind (DESIGN.md §3), so that the
 next session on any station starts where the last one ended.
 """
@@ -13,7 +13,14 @@ import threading
 from pathlib import Path
 from typing import Any
 
-from protocols import PatientHistory, PatientRecord, SafetyEvent, SessionEvent, TrialResult
+from protocols import (
+    Assessment,
+    PatientHistory,
+    PatientRecord,
+    SafetyEvent,
+    SessionEvent,
+    TrialResult,
+)
 
 from .errors import HistoryError
 
@@ -46,6 +53,11 @@ CREATE TABLE IF NOT EXISTS session_events (
     session_id TEXT NOT NULL,
     patient_id TEXT NOT NULL,
     event      TEXT NOT NULL
+);
+CREATE TABLE IF NOT EXISTS assessments (
+    seq        INTEGER PRIMARY KEY AUTOINCREMENT,
+    patient_id TEXT NOT NULL,
+    record     TEXT NOT NULL
 );
 CREATE TABLE IF NOT EXISTS safety_events (
     seq        INTEGER PRIMARY KEY AUTOINCREMENT,
@@ -172,12 +184,48 @@ class HistoryStore:
         )
         return {kind: json.loads(state) for kind, state in rows}
 
+    def record_assessment(self, assessment: Assessment) -> None:
+        """Append an assessment, and make its score the patient's current one."""
+        with self._lock:
+            try:
+                self._db.execute("BEGIN IMMEDIATE")
+                self._db.execute(
+                    "INSERT INTO assessments (patient_id, record) VALUES (?, ?)",
+                    (assessment.patient_id, assessment.model_dump_json()),
+                )
+                row = self._db.execute(
+                    "SELECT record FROM patients WHERE patient_id = ?", (assessment.patient_id,)
+                ).fetchone()
+                if row is None:
+                    raise HistoryError(f"no patient {assessment.patient_id!r} to assess")
+                patient = PatientRecord.model_validate_json(row[0])
+                updated = patient.model_copy(update={"fugl_meyer": assessment.score})
+                self._db.execute(
+                    "UPDATE patients SET record = ? WHERE patient_id = ?",
+                    (updated.model_dump_json(), assessment.patient_id),
+                )
+                self._db.execute("COMMIT")
+            except HistoryError:
+                self._db.execute("ROLLBACK")
+                raise
+            except sqlite3.Error as err:
+                self._db.execute("ROLLBACK")
+                raise HistoryError(f"cannot store the assessment: {err}") from None
+
+    def assessments(self, patient_id: str) -> list[Assessment]:
+        """A patient's assessments, oldest first."""
+        rows = self._read(
+            "SELECT record FROM assessments WHERE patient_id = ? ORDER BY seq", (patient_id,)
+        )
+        return [Assessment.model_validate_json(r[0]) for r in rows]
+
     def history(self, patient_id: str, *, session_id: str | None = None) -> PatientHistory:
         """Everything the history holds for one patient."""
         return PatientHistory(
             patient=self.patient(patient_id),
             trials=tuple(self.trials(patient_id, session_id=session_id)),
             learned_state=self.learned_state(patient_id),
+            assessments=tuple(self.assessments(patient_id)),
         )
 
     def record_session_event(self, event: SessionEvent) -> None:

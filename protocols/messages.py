@@ -14,6 +14,7 @@ from pydantic import BaseModel, ConfigDict, Field, StringConstraints
 __all__ = [
     "SCHEMA_VERSION",
     "AbortTrial",
+    "Assessment",
     "ClinicSessionPlan",
     "ClinicSessionRequest",
     "CommandReply",
@@ -197,6 +198,17 @@ class PatientRecord(Message):
     simulation: dict[str, float] = Field(default_factory=dict)
 
 
+class Assessment(Message):
+    """A clinical assessment of a patient at one time (kept as a series in the history)."""
+
+    kind: Literal["assessment"] = "assessment"
+    patient_id: Ident
+    scale: Literal["fugl_meyer_upper_extremity"] = "fugl_meyer_upper_extremity"
+    score: int = Field(ge=0, le=66)
+    at: str
+    note: str = ""
+
+
 class HistoryQuery(Message):
     """Anyone -> history service: the history of one patient."""
 
@@ -212,6 +224,7 @@ class PatientHistory(Message):
     patient: PatientRecord | None
     trials: tuple[TrialResult, ...]
     learned_state: dict[str, dict[str, Any]]
+    assessments: tuple[Assessment, ...] = ()
 
 
 class SessionPlan(Message):

@@ -25,6 +25,7 @@ COMMANDS = [
     ["patients", "add"],
     ["patients", "list"],
     ["patients", "show"],
+    ["patients", "assess"],
     ["session", "run"],
     ["experiment", "theradrive"],
     ["experiment", "pneu-wrex"],
@@ -55,9 +56,11 @@ def test_patients_add_list_show_round_trip(clinic_file):
     assert added.exit_code == 0, added.output
     listed = runner.invoke(app, ["patients", "list", "--json", *cfg])
     assert [p["patient_id"] for p in json.loads(listed.output)] == ["p01"]
+    assessed = runner.invoke(app, ["patients", "assess", "p01", "--fugl-meyer", "33", *cfg])
+    assert assessed.exit_code == 0, assessed.output
     shown = runner.invoke(app, ["patients", "show", "p01", "--json", *cfg])
     record = json.loads(shown.output)
-    assert record["fugl_meyer"] == 29 and record["simulation"]["theradrive.impairment_a"] == 0.25
+    assert record["fugl_meyer"] == 33 and record["simulation"]["theradrive.impairment_a"] == 0.25
 
 
 def _cli(*args: str) -> subprocess.CompletedProcess[str]:

@@ -4,8 +4,11 @@ from __future__ import annotations
 
 import sqlite3
 
+import pytest
+
+from gym_core.errors import HistoryError
 from gym_core.history import HistoryStore
-from protocols import PatientRecord, SafetyEvent
+from protocols import Assessment, PatientRecord, SafetyEvent
 from tests.factories import trial_result
 
 
@@ -65,3 +68,16 @@ def test_an_unknown_patient_has_an_empty_history(tmp_path):
     with HistoryStore(tmp_path / "h.sqlite") as store:
         history = store.history("nobody")
         assert history.patient is None and history.trials == () and history.learned_state == {}
+
+
+def test_assessments_form_a_series_and_the_latest_is_the_current_score(tmp_path):
+    with HistoryStore(tmp_path / "h.sqlite") as store:
+        store.put_patient(PatientRecord(patient_id="p1", fugl_meyer=20))
+        store.record_assessment(Assessment(patient_id="p1", score=22, at="2026-01-01"))
+        store.record_assessment(Assessment(patient_id="p1", score=31, at="2026-02-01"))
+        history = store.history("p1")
+        assert [a.score for a in history.assessments] == [22, 31]
+        assert history.patient is not None and history.patient.fugl_meyer == 31
+        with pytest.raises(HistoryError, match="no patient"):
+            store.record_assessment(Assessment(patient_id="ghost", score=10, at="x"))
+        assert store.assessments("ghost") == []
