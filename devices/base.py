@@ -134,3 +134,17 @@ class StationDriver(abc.ABC):
         `learned_state` is what the last trial of this patient on this device kind left.
         Raises `ValueError` naming the bad argument for an unknown task or mode.
         """
+
+
+def whole_substeps(control_period_s: float, physics_timestep_s: float) -> int:
+    """Physics steps per control period; `ValueError` unless the ratio is a whole number ≥ 1.
+
+    A 1 kHz controller over a 0.5 ms physics step is 2 substeps (DESIGN.md §5.4).
+    """
+    substeps = control_period_s / physics_timestep_s
+    if abs(substeps - round(substeps)) > 1e-9 or round(substeps) < 1:
+        raise ValueError(
+            "control_period_s / physics_timestep_s must be a whole number, got "
+            f"{control_period_s} / {physics_timestep_s} = {substeps}"
+        )
+    return round(substeps)

@@ -32,7 +32,7 @@ import mujoco
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from devices.base import Device
+from devices.base import Device, whole_substeps
 from gym_core.errors import PhysicsError
 
 __all__ = ["JOINTS", "MODEL_PATH", "RACK", "TOOL_IDS", "AdaptWristSim", "AdaptWristSimParams"]
@@ -78,13 +78,7 @@ class AdaptWristSim(Device):
 
     def __init__(self, params: AdaptWristSimParams | None = None) -> None:
         self.params = p = params or AdaptWristSimParams()
-        substeps = p.control_period_s / p.physics_timestep_s
-        if abs(substeps - round(substeps)) > 1e-9 or round(substeps) < 1:
-            raise ValueError(
-                "control_period_s / physics_timestep_s must be a whole number, got "
-                f"{p.control_period_s} / {p.physics_timestep_s} = {substeps}"
-            )
-        self._substeps = round(substeps)
+        self._substeps = whole_substeps(p.control_period_s, p.physics_timestep_s)
         self.control_period_s = p.control_period_s
         self._model = mujoco.MjModel.from_xml_path(str(MODEL_PATH))
         self._model.opt.timestep = p.physics_timestep_s

@@ -23,7 +23,7 @@ import mujoco
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from devices.base import Device
+from devices.base import Device, whole_substeps
 from devices.pneu_wrex.patient import ArmParams, passive_arm_force_n
 from gym_core.errors import PhysicsError
 
@@ -65,13 +65,9 @@ class PneuWrexSim(Device):
 
     def __init__(self, params: PneuWrexSimParams | None = None, *, arm: ArmParams | None = None):
         self.params = params or PneuWrexSimParams()
-        substeps = self.params.control_period_s / self.params.physics_timestep_s
-        if abs(substeps - round(substeps)) > 1e-9 or round(substeps) < 1:
-            raise ValueError(
-                "control_period_s / physics_timestep_s must be a whole number, got "
-                f"{self.params.control_period_s} / {self.params.physics_timestep_s} = {substeps}"
-            )
-        self._substeps = round(substeps)
+        self._substeps = whole_substeps(
+            self.params.control_period_s, self.params.physics_timestep_s
+        )
         self.control_period_s = self.params.control_period_s
         self._model = mujoco.MjModel.from_xml_path(str(MODEL_PATH))
         self._data = mujoco.MjData(self._model)

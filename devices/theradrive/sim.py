@@ -42,7 +42,7 @@ import mujoco
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from devices.base import Device
+from devices.base import Device, whole_substeps
 from devices.theradrive.limiter import LimiterParams, limiter_torque_nm
 from devices.theradrive.patient import (
     ArmGeometry,
@@ -93,13 +93,9 @@ class TheradriveSim(Device):
         self, params: TheradriveSimParams | None = None, *, patient: PatientParams | None = None
     ) -> None:
         self.params = params or TheradriveSimParams()
-        substeps = self.params.control_period_s / self.params.physics_timestep_s
-        if abs(substeps - round(substeps)) > 1e-9 or round(substeps) < 1:
-            raise ValueError(
-                "control_period_s / physics_timestep_s must be a whole number, got "
-                f"{self.params.control_period_s} / {self.params.physics_timestep_s} = {substeps}"
-            )
-        self._substeps = round(substeps)
+        self._substeps = whole_substeps(
+            self.params.control_period_s, self.params.physics_timestep_s
+        )
         self.control_period_s = self.params.control_period_s
         self._model = mujoco.MjModel.from_xml_path(str(MODEL_PATH))
         self._data = mujoco.MjData(self._model)
