@@ -1,6 +1,7 @@
 """One clinic session: three patients rotating through three stations (ADAPT wrist, Pneu-WREX,
-Haptic Theradrive), every process separate over real Zenoh, and the scheduler killed with
-SIGKILL mid-session and restarted: it resumes, and no trial is lost or run twice."""
+Haptic Theradrive), every process separate over real Zenoh; the scheduler is killed with
+SIGKILL mid-session and restarted, then a station is: the session resumes each time, and no
+trial is lost or run twice."""
 
 from __future__ import annotations
 
@@ -17,6 +18,7 @@ from gym_core.client import ClinicClient
 from gym_core.clinic import run_session, write_clinic_file
 from gym_core.config import load_config
 from gym_core.demo import THERADRIVE_STROKE_ARM
+from gym_core.errors import GymError
 from gym_core.history import HistoryStore
 from protocols import (
     ClinicSessionPlan,
@@ -66,6 +68,7 @@ def test_three_patients_three_stations_and_a_scheduler_crash(tmp_path):
     results: list[TrialResult] = []
     events: list[SessionEvent] = []
     restarted = threading.Event()
+    station_back = threading.Event()
     schedules: list[PatientSchedule] = []
 
     def crash_and_restart() -> None:
@@ -83,6 +86,13 @@ def test_three_patients_three_stations_and_a_scheduler_crash(tmp_path):
             "p1 past the pre-test",
         )
         schedules.append(client.schedule("p1"))
+        # Then a station dies: its trial waits for it while the others go on.
+        wait_for(lambda: len(results) >= 12, 240, "twelve finished trials")
+        wait_for(lambda: _running_on(client, "wrex-1"), 120, "a trial running on wrex-1")
+        procs.kill("wrex-1")
+        time.sleep(3.0)
+        procs.start("wrex-1", "station", "run", "wrex-1")
+        station_back.set()
 
     try:
         with open_session(clinic.bus, wait_s=30) as session:
@@ -96,6 +106,8 @@ def test_three_patients_three_stations_and_a_scheduler_crash(tmp_path):
             )
             chaos.join(timeout=5)
             assert restarted.is_set(), "the scheduler was never killed and restarted"
+            assert station_back.is_set(), "the Pneu-WREX station was never killed and restarted"
+            assert any(e.event == "interrupted" and "wrex-1" in e.detail for e in events)
             assert outcome.final is not None and outcome.final.event == "completed", events[-5:]
             _check_histories(outcome.histories)
             # The crash hit trials in flight: they are on record as aborted, and each was
@@ -117,6 +129,18 @@ def test_three_patients_three_stations_and_a_scheduler_crash(tmp_path):
     assert len(mid.entries) == TRIALS_PER_PATIENT
     assert {e.task for e in mid.entries} == set(TASKS)
     assert any(e.status == "done" for e in mid.entries)
+
+
+def _running_on(client: ClinicClient, station_id: str) -> bool:
+    """Whether some patient's published schedule has a trial running on the station."""
+    for patient in PATIENTS:
+        try:
+            entries = client.schedule(patient.patient_id).entries
+        except GymError:  # the restarted scheduler has not loaded the session yet
+            return False
+        if any(e.status == "running" and e.station_id == station_id for e in entries):
+            return True
+    return False
 
 
 def _check_histories(histories) -> None:  # type: ignore[no-untyped-def]
