@@ -29,10 +29,11 @@ from devices.adapt_wrist.driver import AdaptWristDriver
 from devices.adapt_wrist.identification import LearnedModels, learn_current_models
 from devices.adapt_wrist.karnopp import TaskModel, karnopp_features
 from devices.adapt_wrist.patient import CALIBRATION, PatientParams
-from devices.adapt_wrist.protocol import allocate_trials, update_difficulty
 from devices.adapt_wrist.sim import AdaptWristSim
 from devices.adapt_wrist.task_models import TRAINING, train_task_models, truth_heldout_rms_nm
 from gym_core.errors import SafetyError
+from scheduler.adaptive import allocate_trials, update_difficulty
+from scheduler.task_bank import DEFAULT_TASK_BANK, TaskSpec
 
 __all__ = ["PROTOCOL_TASKS", "run_adapt_experiment"]
 
@@ -42,6 +43,21 @@ _DIFF_LEVELS = (0.5, 1.0, 2.0)
 _SLICES = {"doorknob": (-1.5, 0.05), "jar": (0.2, 0.01)}  # Fig. 6c and 7c
 #: Eq. 15 per task: (P_ref, alpha); α > 0 for the rotary tasks, α < 0 for the doorbell.
 _EQ15 = {"doorknob": (1.2, 0.5), "jar": (0.55, 1.0), "doorbell": (12.0, -0.03)}
+_DIFFICULTY_BOUNDS = (0.1, 4.0)
+#: The clinic scheduler's ADAPT task specs with this patient's eq. 15 values: the reproduction
+#: runs the scheduler's own eq. 14 and eq. 15 (`scheduler.adaptive`), not a copy.
+_SPECS: dict[str, TaskSpec] = {
+    spec.task: spec.model_copy(
+        update={
+            "p_ref": _EQ15[spec.task][0],
+            "alpha": _EQ15[spec.task][1],
+            "difficulty_min": _DIFFICULTY_BOUNDS[0],
+            "difficulty_max": _DIFFICULTY_BOUNDS[1],
+        }
+    )
+    for spec in DEFAULT_TASK_BANK
+    if spec.device_kind == "adapt_wrist" and spec.task in PROTOCOL_TASKS
+}
 _HEALTHY = {
     "doorknob_capacity_nm": 1.6,
     "jar_capacity_nm": 1.6,
@@ -69,7 +85,9 @@ def _parameters() -> dict:
             "P_ref 'close to the maximum the subject could exert' (§IV) for the simulated "
             "patient; α signs as §IV says (negative for the doorbell)",
         ),
-        "difficulty_bounds": p([0.1, 4.0], "protocol.update_difficulty clamps eq. 15"),
+        "difficulty_bounds": p(
+            list(_DIFFICULTY_BOUNDS), "scheduler.adaptive.update_difficulty clips eq. 15"
+        ),
         "test_difficulty": p(
             1.0, "§IV: failures 'at the specific difficulty'; Diff = 1 is the real tool"
         ),
@@ -207,8 +225,7 @@ class _Protocol:
             m = outcome.metrics
             failures[task] += int(not outcome.success)
             if not test:
-                ref, alpha = _EQ15[task]
-                self.difficulty[task] = update_difficulty(diff, m["performance"], ref, alpha)
+                self.difficulty[task] = update_difficulty(diff, m["performance"], _SPECS[task])
             self.trials.append(
                 {
                     "block": name,
