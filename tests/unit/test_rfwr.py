@@ -32,3 +32,79 @@ def test_creates_field_where_none_is_active_and_prunes_overlap() -> None:
     learner._create(np.array([0.02]))
     learner.update(np.array([0.01]), np.array([0.01, 1.0]), 0.0)
     assert learner.pruned == 1 and learner.n_fields == 2
+
+
+# The distance-metric gradient of [45] against finite differences of the batch cost it descends:
+# J(M) = Σ w_i e_cv,i² / Σ w_i + γ D², with e_cv,i the exact leave-one-out residual of the
+# weighted least-squares fit (prior P0 = init_p·I) and D = M². With no forgetting, and the memory
+# traces W, E, H, R holding the other samples' statistics at the final fit, the incremental
+# dJ1/dw_k of [45] is exact, so each sample's step is one term of dJ/dM.
+_C, _INIT_P = 0.0, 100.0
+_RNG = np.random.default_rng(1)
+_XS = _RNG.uniform(-0.6, 0.6, 40)
+_YS = np.sin(3.0 * _XS) + 0.05 * _RNG.normal(size=_XS.size)
+_FEATURES = np.column_stack([_XS, np.ones_like(_XS)])
+
+
+def _batch_fit(w: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    p = np.linalg.inv(np.eye(2) / _INIT_P + (_FEATURES * w[:, None]).T @ _FEATURES)
+    beta = p @ (_FEATURES * w[:, None]).T @ _YS
+    residual = _YS - _FEATURES @ beta
+    h = w * np.einsum("ij,jk,ik->i", _FEATURES, p, _FEATURES)
+    return p, beta, residual, h
+
+
+def _fit_cost(w: np.ndarray) -> float:
+    """J1: the weighted mean squared leave-one-out residual."""
+    _, _, residual, h = _batch_fit(w)
+    return float(np.sum(w * (residual / (1.0 - h)) ** 2) / w.sum())
+
+
+def _batch_cost(m: float, penalty: float) -> float:
+    return _fit_cost(np.exp(-0.5 * m**2 * (_XS - _C) ** 2)) + penalty * m**4
+
+
+def _learner_gradient(m: float, k: int, penalty: float) -> float:
+    """dJ/dM of one update of sample k, read off the step M → M − α·dJ/dM."""
+    rate = 1.0e-3
+    w = np.exp(-0.5 * m**2 * (_XS - _C) ** 2)
+    _, _, residual, h = _batch_fit(w)
+    e_cv = residual / (1.0 - h)
+    others = np.where(np.arange(_XS.size) != k, w, 0.0)
+    params = RfwrParams(
+        n_features=2,
+        n_dep=1,
+        init_d=(m**2,),
+        metric_rate=rate,
+        penalty=penalty,
+        init_p=_INIT_P,
+        forgetting_init=1.0,
+        forgetting_final=1.0,
+    )
+    learner = Rfwr(params)
+    learner._create(np.array([_C]))
+    learner._p[0], learner._beta[0] = _batch_fit(others)[:2]
+    traces = learner._traces
+    traces["W"][0] = others.sum()
+    traces["E"][0] = np.sum(others * e_cv**2)
+    traces["H"][0] = ((others * e_cv / (1.0 - h))[:, None] * _FEATURES).sum(axis=0)
+    traces["R"][0] = np.einsum("i,ij,ik->jk", others**2 * e_cv**2 / (1.0 - h), _FEATURES, _FEATURES)
+    learner._update_fields(np.array([0]), w[k : k + 1], _XS[k : k + 1], _FEATURES[k], _YS[k])
+    return float((m - learner._m[0, 0]) / rate)
+
+
+def test_metric_gradient_matches_finite_differences() -> None:
+    m, penalty, eps = float(np.sqrt(20.0)), 1.0e-3, 1.0e-6
+    # Per sample: the fit term dJ1/dw_k · dw_k/dM (the penalty is spread as w_k/W over samples).
+    for k in (0, 5, 17, 33):
+        w = np.exp(-0.5 * m**2 * (_XS - _C) ** 2)
+        plus, minus = w.copy(), w.copy()
+        plus[k] += eps
+        minus[k] -= eps
+        dj1_dw = (_fit_cost(plus) - _fit_cost(minus)) / (2 * eps)
+        dw_dm = -w[k] * m * (_XS[k] - _C) ** 2
+        np.testing.assert_allclose(_learner_gradient(m, k, 0.0), dj1_dw * dw_dm, rtol=1e-6)
+    # Summed over the data, the steps are the whole gradient of J, penalty included.
+    total = sum(_learner_gradient(m, k, penalty) for k in range(_XS.size))
+    finite = (_batch_cost(m + eps, penalty) - _batch_cost(m - eps, penalty)) / (2 * eps)
+    np.testing.assert_allclose(total, finite, rtol=1e-6)
