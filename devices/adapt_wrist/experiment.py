@@ -78,7 +78,8 @@ def _parameters() -> dict:
         "training": p(
             {k: v.model_dump() for k, v in TRAINING.items()},
             "RFWR meta-parameters, zero-velocity band and cycles (task_models.TRAINING); w_gen "
-            "0.1 and w_prune 0.9 as in Schaal & Atkeson 1998, init_d chosen per tool",
+            "0.1 and w_prune 0.9 as in Schaal & Atkeson 1998, metric rate 250 and penalty 1e-7 "
+            "on range-normalised data as in Schaal's rfwr.m, init_d chosen per tool",
         ),
         "eq15_reference_and_alpha": p(
             _EQ15,

@@ -41,7 +41,7 @@ __all__ = [
 
 #: The cached models.
 MODEL_FILE = Path(__file__).with_name("learned_models.json")
-_VERSION = 1
+_VERSION = 2  # 2: RFWR metric learning as in rfwr.m (normalised rate, transient damping)
 
 
 class LearnedModels(NamedTuple):

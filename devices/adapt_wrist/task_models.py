@@ -39,7 +39,9 @@ class TaskTraining(BaseModel):
     cycles: int = Field(4, gt=0)
     heldout_cycles: int = Field(2, ge=0)
     epochs: int = Field(3, gt=0)
-    metric_rate: float = Field(2.0e-4, ge=0.0)
+    # Schaal's rfwr.m values, on angle and torque normalised by the recorded ranges.
+    metric_rate: float = Field(250.0, ge=0.0)
+    penalty: float = Field(1.0e-7, ge=0.0)
 
 
 #: Per-task training settings; eq. 13 (no stiffness, zero viscosity) for the jar.
@@ -73,22 +75,29 @@ def _moving(rec: Recording, t: TaskTraining, *, heldout: bool) -> np.ndarray:
 def fit_task_model(
     rec: Recording, t: TaskTraining, *, rng: np.random.Generator
 ) -> tuple[TaskModel, Rfwr]:
-    """Inertia by least squares, then RFWR sample by sample over shuffled epochs."""
+    """Inertia by least squares, then RFWR sample by sample over shuffled epochs.
+
+    RFWR's metric rate and penalty act on data normalised as in rfwr.m: angle and torque divided
+    by half their recorded peak-to-peak range, so both span about [-1, 1].
+    """
     index = _moving(rec, t, heldout=False)
     x = _features(rec, index, t)
     design = np.column_stack([rec.acceleration_rad_s2[index], x])
     solution = np.linalg.lstsq(design, rec.torque_nm[index], rcond=None)[0]
     inertia = max(float(solution[0]), 1.0e-4)
     y = rec.torque_nm[index] - inertia * rec.acceleration_rad_s2[index]
+    angles = rec.angle_rad[index]
     learner = Rfwr(
         RfwrParams(
             n_features=N_FEATURES,
             n_dep=1,
             init_d=(t.init_d_per_rad2,),
             metric_rate=t.metric_rate,
+            penalty=t.penalty,
+            input_scale=(0.5 * float(np.ptp(angles)),),
+            output_scale=0.5 * float(np.ptp(y)),
         )
     )
-    angles = rec.angle_rad[index]
     for _ in range(t.epochs):
         for j in rng.permutation(index.size):
             learner.update(angles[j : j + 1], x[j], y[j])

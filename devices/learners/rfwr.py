@@ -13,8 +13,17 @@ Learning is incremental and uses only local information, as in [45]:
   (the narrower one) is pruned;
 * the distance metric D_k = diag(M_k²) descends the gradient of the penalised leave-one-out
   cost J = Σ w e_cv² / W + γ Σ D², with the memory traces W, E, H, R of [45] approximating the
-  leave-one-out error incrementally. The metric is diagonal (a choice [45] allows); each step
-  of M is limited to 10 % of M for robustness on the first, poorly fitted data.
+  leave-one-out error incrementally. The metric is diagonal (a choice [45] allows).
+
+The metric step follows Schaal's reference implementation (rfwr.m, 2002):
+* it works on normalised data, x_dep / input_scale and y / output_scale (rfwr.m's `norm` and
+  `norm_out`), so that `metric_rate` α and `penalty` γ keep the meaning of [45]'s values
+  (α = 250, γ = 1e-7 for data of about unit range) whatever the units of x_dep and y;
+* it is damped by the transient multiplier (Σ w e² / Σ w e_cv²)⁴, e the residual after the
+  β update: a new field's accumulated leave-one-out error still reflects its first poor fits,
+  and until the two sums agree the gradient would mostly chase those;
+* each field has its own rate, initially α; a step that would change an element of M by more
+  than 10 % of max|M| halves that element's rate and is skipped.
 
 Pure numpy; `Rfwr` holds the mutable learner, `RfwrSnapshot` an immutable copy for prediction.
 """
@@ -30,7 +39,11 @@ _ACTIVE_W = 1.0e-3  # fields below this activation are neither updated nor used
 
 
 class RfwrParams(BaseModel):
-    """Meta-parameters of RFWR (names after [45])."""
+    """Meta-parameters of RFWR (names after [45]).
+
+    `init_d` is in units of x_dep⁻²; `metric_rate` (α) and `penalty` (γ) act on the normalised
+    data x_dep / `input_scale` (default 1 per input) and y / `output_scale`, as in rfwr.m.
+    """
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
@@ -45,6 +58,8 @@ class RfwrParams(BaseModel):
     forgetting_anneal: float = Field(0.999, ge=0.0, lt=1.0)
     metric_rate: float = Field(0.0, ge=0.0)
     penalty: float = Field(1.0e-7, ge=0.0)
+    input_scale: tuple[float, ...] | None = None
+    output_scale: float = Field(1.0, gt=0.0)
     max_fields: int = Field(200, gt=0)
 
 
@@ -120,7 +135,13 @@ class Rfwr:
     def __init__(self, params: RfwrParams) -> None:
         if len(params.init_d) != params.n_dep:
             raise ValueError(f"init_d must have n_dep={params.n_dep} values, got {params.init_d}")
+        scale = params.input_scale or (1.0,) * params.n_dep
+        if len(scale) != params.n_dep or min(scale) <= 0.0:
+            raise ValueError(
+                f"input_scale must have n_dep={params.n_dep} positive values, got {scale}"
+            )
         self.params = params
+        self._input_scale = np.asarray(scale, dtype=float)
         p, d = params.n_features, params.n_dep
         self._c = np.zeros((0, d))
         self._m = np.zeros((0, d))
@@ -129,10 +150,12 @@ class Rfwr:
         self._traces = {
             "W": np.zeros(0),
             "E": np.zeros(0),
+            "E2": np.zeros(0),
             "H": np.zeros((0, p)),
             "R": np.zeros((0, p, p)),
         }
         self._lambda = np.zeros(0)
+        self._rate = np.zeros((0, d))
         self.created = 0
         self.pruned = 0
 
@@ -177,9 +200,11 @@ class Rfwr:
         traces = self._traces
         traces["W"] = np.append(traces["W"], 1.0e-10)
         traces["E"] = np.append(traces["E"], 0.0)
+        traces["E2"] = np.append(traces["E2"], 0.0)
         traces["H"] = np.vstack([traces["H"], np.zeros(p)])
         traces["R"] = np.concatenate([traces["R"], np.zeros((1, p, p))])
         self._lambda = np.append(self._lambda, self.params.forgetting_init)
+        self._rate = np.vstack([self._rate, np.full(self.params.n_dep, self.params.metric_rate)])
         self.created += 1
 
     def _update_fields(
@@ -202,10 +227,19 @@ class Rfwr:
 
     def _update_metric(self, idx, w, x_dep, x, y, e_cv, px, lam) -> None:
         tr, prm = self._traces, self.params
+        # Everything below is in rfwr.m's normalised units: errors / output_scale, and
+        # x_dep / input_scale, so that M_n = M · input_scale. The features x need no scaling:
+        # the leave-one-out error of a linear fit does not depend on their units.
+        e_cv = e_cv / prm.output_scale
+        e = (y - self._beta[idx] @ x) / prm.output_scale
         h = np.clip(w * (px @ x), 0.0, 0.99)
         tr["W"][idx] = lam * tr["W"][idx] + w
         tr["E"][idx] = lam * tr["E"][idx] + w * e_cv**2
-        W, e = tr["W"][idx], y - self._beta[idx] @ x
+        tr["E2"][idx] = lam * tr["E2"][idx] + w * e**2
+        W = tr["W"][idx]
+        # rfwr.m's transient multiplier (Σ w e² / Σ w e_cv²)⁴: ≈ 0 while a young field's E is
+        # dominated by its first poor fits, → 1 once its fit has settled.
+        transient = (tr["E2"][idx] / (tr["E"][idx] + 1.0e-10)) ** 4
         # dJ1/dw of the incremental leave-one-out cost of [45] (traces before this sample).
         dj_dw = (
             -tr["E"][idx] / W**2
@@ -216,15 +250,26 @@ class Rfwr:
             )
             / W
         )
-        tr["H"][idx] = lam[:, None] * tr["H"][idx] + (w * e_cv / (1.0 - h))[:, None] * x
+        # rfwr.m damps the H and R traces by the same multiplier.
+        damped = transient * w * e_cv / (1.0 - h)
+        tr["H"][idx] = lam[:, None] * tr["H"][idx] + damped[:, None] * x
         tr["R"][idx] = lam[:, None, None] * tr["R"][idx] + (
-            (w**2 * e_cv**2 / (1.0 - h))[:, None, None] * np.outer(x, x)[None]
+            (damped * w * e_cv)[:, None, None] * np.outer(x, x)[None]
         )
-        M = self._m[idx]
-        dw_dm = -(w[:, None]) * M * (x_dep - self._c[idx]) ** 2
+        M = self._m[idx] * self._input_scale
+        dx = (x_dep - self._c[idx]) / self._input_scale
+        dw_dm = -(w[:, None]) * M * dx**2
         grad = dj_dw[:, None] * dw_dm + (w / W)[:, None] * 4.0 * prm.penalty * M**3
-        step = np.clip(prm.metric_rate * grad, -0.1 * M, 0.1 * M)
-        self._m[idx] = M - step
+        rate = self._rate[idx]
+        step = rate * transient[:, None] * grad
+        # rfwr.m: a step of more than 10 % of max|M| halves that rate and is skipped. rfwr.m
+        # tests only shrinking steps; growing ones are tested too, as otherwise a too-large rate
+        # narrows a field to a spike before it halves (α = 1e7 on sin 5x: D went to 6e6·init_d).
+        too_big = np.abs(step) > 0.1 * np.abs(M).max(axis=1, keepdims=True)
+        rate[too_big] *= 0.5
+        step[too_big] = 0.0
+        self._rate[idx] = rate
+        self._m[idx] = (M - step) / self._input_scale
 
     def _prune(self, w: np.ndarray) -> None:
         hot = np.flatnonzero(w > self.params.w_prune)
@@ -243,5 +288,5 @@ class Rfwr:
             self._beta[keep],
             self._p[keep],
         )
-        self._lambda = self._lambda[keep]
+        self._lambda, self._rate = self._lambda[keep], self._rate[keep]
         self._traces = {name: value[keep] for name, value in self._traces.items()}

@@ -116,11 +116,10 @@ def test_jar_heldout_error_within_5_percent_of_range(report: dict) -> None:
 
 @pytest.mark.xfail(
     strict=True,
-    reason="the leave-one-out metric gradient is right (it matches finite differences of J) but "
-    "its rate 2e-4 moves D by at most 0.013 %; even at Schaal's rate (250 on normalised data, "
-    "with rfwr.m's transient damping) D moves under 15 % and the count stays 10: it is set by "
-    "init_d 150 rad^-2, w_gen and the data range, where the paper has 15; matching it would "
-    "mean tuning init_d to the target",
+    reason="D now adapts as in rfwr.m (alpha 250, gamma 1e-7 on angle and torque normalised by "
+    "their ranges, transient damping, rate halving): the fields widen by 4-14 % but the same 10 "
+    "are created and none is pruned: the count is set by init_d 150 rad^-2, w_gen and the data "
+    "range, where the paper has 15; matching it would mean tuning init_d to the target",
 )
 def test_doorknob_receptive_fields_near_paper(report: dict) -> None:
     assert 15 * 0.7 <= _value(report, "doorknob_receptive_fields") <= 15 * 1.3
@@ -128,9 +127,8 @@ def test_doorknob_receptive_fields_near_paper(report: dict) -> None:
 
 @pytest.mark.xfail(
     strict=True,
-    reason="as for the doorknob (D moves at most 0.001 %, under 40 % at Schaal's rate): 9 "
-    "fields at init_d 1200 rad^-2 over the jar's 0.67 rad of recorded angle, where the paper "
-    "has 18",
+    reason="as for the doorknob (D adapts by -10 % to +41 %, the same 9 fields, none pruned): "
+    "9 at init_d 1200 rad^-2 over the jar's 0.67 rad of recorded angle, where the paper has 18",
 )
 def test_jar_receptive_fields_near_paper(report: dict) -> None:
     assert 18 * 0.7 <= _value(report, "jar_receptive_fields") <= 18 * 1.3

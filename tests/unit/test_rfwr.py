@@ -1,4 +1,6 @@
-"""RFWR fits a known 1-D function and creates and prunes fields by its rules."""
+"""RFWR fits a known 1-D function, creates and prunes fields by its rules, adapts D as rfwr.m."""
+
+from collections.abc import Callable
 
 import numpy as np
 
@@ -10,6 +12,26 @@ def _train(params: RfwrParams, n: int = 3000) -> Rfwr:
     learner = Rfwr(params)
     for x in rng.uniform(-2.0, 2.0, n):
         learner.update(np.array([x]), np.array([x, 1.0]), np.sin(2 * x) + 0.02 * rng.normal())
+    return learner
+
+
+def _train_unit(
+    f: Callable[[float], float], n: int, *, rate: float, x_scale: float = 1.0, y_scale: float = 1.0
+) -> Rfwr:
+    """RFWR on y = f(u) + noise, u uniform in [-1, 1], given as x_dep = x_scale·u, y_scale·y."""
+    rng = np.random.default_rng(0)
+    params = RfwrParams(
+        n_features=2,
+        n_dep=1,
+        init_d=(25.0 / x_scale**2,),
+        metric_rate=rate,
+        input_scale=(x_scale,),
+        output_scale=y_scale,
+    )
+    learner = Rfwr(params)
+    for u in rng.uniform(-1.0, 1.0, n):
+        y = y_scale * (f(u) + 0.02 * rng.normal())
+        learner.update(np.array([x_scale * u]), np.array([u, 1.0]), y)
     return learner
 
 
@@ -87,6 +109,9 @@ def _learner_gradient(m: float, k: int, penalty: float) -> float:
     traces = learner._traces
     traces["W"][0] = others.sum()
     traces["E"][0] = np.sum(others * e_cv**2)
+    # Σ w e² chosen to equal Σ w e_cv² after this sample (e = the full fit's residual): rfwr.m's
+    # transient multiplier is then 1 and the step is the bare gradient.
+    traces["E2"][0] = traces["E"][0] + w[k] * (e_cv[k] ** 2 - residual[k] ** 2)
     traces["H"][0] = ((others * e_cv / (1.0 - h))[:, None] * _FEATURES).sum(axis=0)
     traces["R"][0] = np.einsum("i,ij,ik->jk", others**2 * e_cv**2 / (1.0 - h), _FEATURES, _FEATURES)
     learner._update_fields(np.array([0]), w[k : k + 1], _XS[k : k + 1], _FEATURES[k], _YS[k])
@@ -108,3 +133,31 @@ def test_metric_gradient_matches_finite_differences() -> None:
     total = sum(_learner_gradient(m, k, penalty) for k in range(_XS.size))
     finite = (_batch_cost(m + eps, penalty) - _batch_cost(m - eps, penalty)) / (2 * eps)
     np.testing.assert_allclose(total, finite, rtol=1e-6)
+
+
+def test_metric_narrows_fields_on_curvature_at_schaals_rate() -> None:
+    # α = 250, γ = 1e-7 (rfwr.m) on unit-range data: the leave-one-out cost narrows the fields
+    # of a curved function (a line fits only a short stretch of sin 5u) and slightly widens
+    # those of a straight line (more data, same bias). At the old rate 2e-4 D stayed put.
+    curved = _train_unit(lambda u: np.sin(5.0 * u), 2000, rate=250.0).snapshot().metrics / 25.0
+    straight = _train_unit(lambda u: u, 2000, rate=250.0).snapshot().metrics / 25.0
+    assert np.median(curved) > 2.0
+    assert np.all(straight < 1.0)
+
+
+def test_metric_step_is_unit_free() -> None:
+    # With input_scale and output_scale matching the data's units, the normalised metric
+    # D·input_scale² follows the same path: α and γ mean what they mean in rfwr.m.
+    unit = _train_unit(lambda u: np.sin(5.0 * u), 600, rate=250.0)
+    scaled = _train_unit(lambda u: np.sin(5.0 * u), 600, rate=250.0, x_scale=0.3, y_scale=7.0)
+    np.testing.assert_allclose(scaled.snapshot().metrics * 0.3**2, unit.snapshot().metrics)
+
+
+def test_oversized_metric_rate_halves_until_steps_fit() -> None:
+    # rfwr.m's safeguard: a step over 10 % of |M| halves the field's rate and is skipped, so
+    # even α = 1e7 ends with bounded fields, each at a rate halved many times.
+    learner = _train_unit(lambda u: np.sin(5.0 * u), 600, rate=1.0e7)
+    assert np.all(learner._rate < 1.0e7 / 2**10)
+    assert np.all(
+        (learner.snapshot().metrics > 0.3 * 25.0) & (learner.snapshot().metrics < 10 * 25.0)
+    )
