@@ -330,9 +330,12 @@ class DashboardBridge:
         for pid, patient in sorted(self._patients.items()):
             per_task = ", ".join(f"{t}: {n}" for t, n in sorted(patient.per_task.items()))
             rows.append(f"| {pid} | {patient.trials} | {patient.last_task} | {per_task} |")
+        # Static: the board shows the clinic as it is now at any cursor on any timeline (the
+        # stations' simulated clocks differ); its history is in the events and schedules.
         rr.log(
             "clinic/overview",
             rr.TextDocument("\n".join(rows), media_type=rr.MediaType.MARKDOWN),
+            static=True,
             recording=self._rec,
         )
 

@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-import shutil
 import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -55,10 +55,12 @@ def _run_plan(clinic) -> None:  # type: ignore[no-untyped-def]
 
 
 def _entities(recording: Path) -> set[str]:
-    rerun = shutil.which("rerun")
-    assert rerun, "the rerun CLI ships with rerun-sdk"
+    # The rerun CLI of this interpreter's rerun-sdk (scripts/test does not put .venv/bin on PATH).
     printed = subprocess.run(
-        [rerun, "rrd", "print", str(recording)], capture_output=True, text=True, timeout=60
+        [sys.executable, "-m", "rerun", "rrd", "print", str(recording)],
+        capture_output=True,
+        text=True,
+        timeout=60,
     ).stdout
     return {part.split(" ")[0] for part in printed.split(" - /")[1:]}
 
@@ -91,7 +93,10 @@ def test_the_recording_holds_every_station_patient_and_clinic_entity(clinic, cli
     assert expected <= entities, sorted(expected - entities)
 
 
-def _screenshot(url: str, path: Path, *, settle_s: float) -> np.ndarray:
+def _screenshot(url: str, path: Path, *, timeout_s: float) -> np.ndarray:
+    """The viewer once it has caught up: software rendering ingests the backlog slowly (about a
+    minute for this session on a quiet 2-core machine), so shoot every 10 s until two shots
+    agree or `timeout_s` passes."""
     playwright = pytest.importorskip("playwright.sync_api")
     from PIL import Image
 
@@ -107,10 +112,17 @@ def _screenshot(url: str, path: Path, *, settle_s: float) -> np.ndarray:
         )
         page = browser.new_page(viewport={"width": 1600, "height": 1000})
         page.goto(url)
-        time.sleep(settle_s)
-        page.screenshot(path=str(path))
+        deadline, previous = time.monotonic() + timeout_s, None
+        while True:
+            time.sleep(10.0)
+            page.screenshot(path=str(path))
+            pixels = np.asarray(Image.open(path).convert("RGB"), dtype=np.float64)
+            settled = previous is not None and np.abs(pixels - previous).mean() < 0.1
+            if settled or time.monotonic() > deadline:
+                break
+            previous = pixels
         browser.close()
-    return np.asarray(Image.open(path).convert("RGB"), dtype=np.float64)
+    return pixels
 
 
 @pytest.mark.skipif(not Path("/usr/bin/chromium").exists(), reason="needs Debian's chromium")
@@ -125,7 +137,7 @@ def test_the_web_viewer_shows_the_clinic(clinic, clinic_file, tmp_path):
         listening = subprocess.run(["ss", "-ltn"], capture_output=True, text=True).stdout
         assert f"127.0.0.1:{grpc}" in listening and f"0.0.0.0:{grpc}" not in listening
         url = f"http://127.0.0.1:{web}/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A{grpc}%2Fproxy"
-        pixels = _screenshot(url, tmp_path / "clinic.png", settle_s=25)
+        pixels = _screenshot(url, tmp_path / "clinic.png", timeout_s=150)
     finally:
         procs.stop_all()
     print(f"dashboard screenshot: {tmp_path / 'clinic.png'}")
