@@ -264,12 +264,12 @@ class ClinicSessionPlan(Message):
     `tasks` names entries of the scheduler's task bank ("adapt_wrist/jar", ...; empty: every
     task the listed stations offer). A session is a pre-test, practice allocated by eq. 14 and
     a post-test; `overrides` are the therapist's (pinned or excluded tasks, difficulty caps),
-    validated by the scheduler.
+    validated by the scheduler. The scheduler numbers each patient's sessions from their
+    history, so eq. 14 finds the post-test of the patient's previous session.
     """
 
     kind: Literal["clinic_session_plan"] = "clinic_session_plan"
     session_id: Ident
-    session_index: int = Field(default=0, ge=0)
     patients: tuple[Ident, ...] = Field(min_length=1)
     stations: tuple[Ident, ...] = Field(min_length=1)
     tasks: tuple[str, ...] = ()

@@ -18,6 +18,7 @@ import hashlib
 import logging
 import threading
 import time
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -68,6 +69,8 @@ class _Patient:
     record: PatientRecord
     results: dict[str, TrialResult]
     learned: dict[str, dict]
+    #: This session's place in the patient's own series (eq. 14 reads the previous post-test).
+    session_index: int = 0
     paused: bool = False
     station: str | None = None
     running_index: int | None = None
@@ -119,7 +122,12 @@ class ClinicSessionRunner:
             if history.patient is None:
                 raise GymError(f"patient {pid!r} is not registered")
             results = {t.trial_id: t for t in history.trials}
-            self._patients[pid] = _Patient(history.patient, results, dict(history.learned_state))
+            self._patients[pid] = _Patient(
+                history.patient,
+                results,
+                dict(history.learned_state),
+                session_index=_session_index(history.trials, self.plan.session_id),
+            )
             had = any(t.session_id == self.plan.session_id for t in history.trials)
             self._link.publish_event(self.plan.session_id, pid, "resumed" if had else "started")
             self._publish_schedule(pid)
@@ -194,7 +202,7 @@ class ClinicSessionRunner:
             patient=device_patient(patient.record, spec.device_kind),
             learned_state=patient.learned.get(spec.device_kind),
             phase=trial.phase,
-            session_index=self.plan.session_index,
+            session_index=patient.session_index,
         )
         threading.Thread(target=self._run, args=(pid, sid, command), daemon=True).start()
 
@@ -250,7 +258,7 @@ class ClinicSessionRunner:
             tuple(self._specs.values()),
             self._records(pid),
             self._overrides,
-            session_index=self.plan.session_index,
+            session_index=self._patients[pid].session_index,
             rng=np.random.default_rng(_seed(self.plan.seed, pid, 0)),
             interleave=self.plan.interleave,
             test_trials=self.plan.test_trials,
@@ -318,3 +326,13 @@ def _seed(session_seed: int, patient_id: str, index: int) -> int:
     """A stable seed per patient and trial (Python's hash() changes between processes)."""
     digest = hashlib.sha256(f"{session_seed}/{patient_id}/{index}".encode()).digest()
     return int.from_bytes(digest[:4], "little")
+
+
+def _session_index(trials: Iterable[TrialResult], session_id: str) -> int:
+    """The patient's own session number: this session's if it is on record (a resumed
+    session), else one past their latest adaptive session (0 for their first)."""
+    adaptive = [t for t in trials if t.phase]
+    mine = [t.session_index for t in adaptive if t.session_id == session_id]
+    if mine:
+        return mine[0]
+    return 1 + max((t.session_index for t in adaptive), default=-1)
