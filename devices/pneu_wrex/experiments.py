@@ -20,6 +20,9 @@ from devices.pneu_wrex.station import PneuWrexDriver
 __all__ = ["run_pneu_wrex_experiment", "run_rosati_experiment"]
 
 Progress = Callable[[str, float], None] | None
+_WIDE_UPSILON = effective_gains(
+    AdaptiveParams(), SpatialBasis(sigma_m=0.10).build().values(np.array([-0.15, 0.30, -0.25]))
+).upsilon
 _COHORT_FM = (10.0, 22.0, 35.0, 48.0, 60.0)
 _FIG5_FM = (16.0, 53.0)
 
@@ -99,6 +102,24 @@ def _cohort(driver, rng, progress, out_dir):
     return weights, results
 
 
+def _paper_upsilon_cohort(weights: np.ndarray, progress) -> tuple[np.ndarray, np.ndarray]:
+    """The forgetting cohort again on a grid whose upsilon is the paper's (sigma = spacing).
+
+    The stated grid (10 cm, sigma 7.62 cm) gives upsilon 2.51, the printed 5.45 needs sigma equal
+    to the spacing; widening sigma to 10 cm keeps the grid's extent over the targets. This run
+    separates what eq. 18-19 predict from the gain lost to the stated grid.
+    """
+    driver = PneuWrexDriver(controller_overrides={"basis": SpatialBasis(sigma_m=0.10)})
+    errors, assists = [], []
+    for i, (fm, w) in enumerate(zip(_COHORT_FM, weights, strict=True)):
+        metrics, _ = _trial(driver, "side_to_side", "aan_forgetting", fm, float(w), seed=100 + i)
+        errors.append(metrics["final_vertical_error_m"] * 100.0)
+        assists.append(metrics["final_assist_pct_arm_weight"])
+        if progress:
+            progress("pneu-wrex: cohort at the paper's upsilon", 0.6 + 0.1 * (i + 1) / len(weights))
+    return np.array(errors), np.array(assists)
+
+
 def _linear_fit(x: np.ndarray, y: np.ndarray) -> tuple[float, float, float]:
     slope, intercept = np.polyfit(x, y, 1)
     resid = y - (slope * x + intercept)
@@ -122,6 +143,8 @@ def run_pneu_wrex_experiment(out_dir: Path, *, seed: int = 0, progress: Progress
     err_f = np.array([m["final_vertical_error_m"] for m in cohort["forgetting"]]) * 100
     err_n = np.array([m["final_vertical_error_m"] for m in cohort["no_forgetting"]]) * 100
     slope, _intercept, r2 = _linear_fit(fm, assist_f)
+    err_wide, assist_wide = _paper_upsilon_cohort(weights, progress)
+    wide_slope, _intercept, wide_r2 = _linear_fit(fm, assist_wide)
     relaxed = {}
     for j, fm_r in enumerate(_FIG5_FM):
         for mode in ("aan_forgetting", "aan_no_forgetting"):
@@ -129,7 +152,7 @@ def run_pneu_wrex_experiment(out_dir: Path, *, seed: int = 0, progress: Progress
                              keep_rows=True)  # fmt: skip
             relaxed[(fm_r, mode)] = rows
         if progress:
-            progress("pneu-wrex: relaxed to active", 0.6 + 0.2 * (j + 1) / len(_FIG5_FM))
+            progress("pneu-wrex: relaxed to active", 0.7 + 0.15 * (j + 1) / len(_FIG5_FM))
     drops = {f"fm_{int(k[0])}_{k[1]}": _relaxed_drop(v) for k, v in relaxed.items()}
     relaxed_err = {f"fm_{int(k[0])}_{k[1]}": _relaxed_error_cm(v) for k, v in relaxed.items()}
     spatial = {}
@@ -157,6 +180,13 @@ def run_pneu_wrex_experiment(out_dir: Path, *, seed: int = 0, progress: Progress
             "Where above 2 cm: at rest under forgetting F_r settles at -tau g_I x~ (eq. 18), and "
             "with the stated grid's upsilon = 2.51 (not 5.45) tau g_I is 1123 N/m, half the "
             "paper's 2359, so the part of the arm's weight the robot carries sags twice as far.",
+        },
+        "tracking_error_forgetting_max_cm_paper_upsilon": {
+            "value": float(err_wide.max()), "paper": "under 2 cm",
+            "note": "the forgetting cohort on a grid with the paper's upsilon (10 cm, sigma "
+            f"= 10 cm; upsilon {_WIDE_UPSILON:.2f}), per patient {err_wide.round(2).tolist()} cm; "
+            f"assistance {assist_wide.round(1).tolist()} % arm weight, slope "
+            f"{wide_slope:.2f} %/FM, R^2 {wide_r2:.2f}",
         },
         "relaxed_to_active_assist_drop_pct": {
             "value": drops, "paper": "drops after movement five only with forgetting",

@@ -64,6 +64,12 @@ def test_tracking_error_with_forgetting_stays_under_2_cm(metrics):
     assert metrics["tracking_error_forgetting_max_cm"]["value"] < 2.0
 
 
+def test_tracking_error_with_forgetting_under_2_cm_at_the_papers_upsilon(metrics):
+    # the same claim on a grid whose upsilon is the printed 5.45 (sigma = spacing = 10 cm):
+    # separates eq. 18-19 from the gain the stated grid loses
+    assert metrics["tracking_error_forgetting_max_cm_paper_upsilon"]["value"] < 2.0
+
+
 def test_relaxed_to_active_drop_only_with_forgetting(metrics):
     # Fig. 5: a clear drop with forgetting, none without; 10 % of arm weight (4 N) separates a
     # drop from the noise of the windowed means
