@@ -15,7 +15,14 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["Device", "StationDriver", "TrialOutcome", "TrialProgram"]
+__all__ = [
+    "Device",
+    "StationDriver",
+    "TrialOutcome",
+    "TrialProgram",
+    "require_choice",
+    "whole_substeps",
+]
 
 
 class Device(abc.ABC):
@@ -134,6 +141,12 @@ class StationDriver(abc.ABC):
         `learned_state` is what the last trial of this patient on this device kind left.
         Raises `ValueError` naming the bad argument for an unknown task or mode.
         """
+
+
+def require_choice(name: str, value: str, choices: tuple[str, ...]) -> None:
+    """`ValueError` naming `name` unless `value` is one of `choices` (a trial's task or mode)."""
+    if value not in choices:
+        raise ValueError(f"{name} must be one of {choices}, got {value!r}")
 
 
 def whole_substeps(control_period_s: float, physics_timestep_s: float) -> int:

@@ -37,7 +37,7 @@ from devices.adapt_wrist.program import PHASE_S, AdaptTrialProgram
 from devices.adapt_wrist.safety import SafetyParams
 from devices.adapt_wrist.sim import RACK, AdaptWristSim
 from devices.adapt_wrist.toolchange import ToolChange, planned_duration_s
-from devices.base import StationDriver
+from devices.base import StationDriver, require_choice
 from gym_core.errors import ConfigError
 
 __all__ = ["MODES", "TASKS", "AdaptWristDriver", "PatientInput", "ToolChangeFaults"]
@@ -130,10 +130,8 @@ class AdaptWristDriver(StationDriver):
         learned_state: Mapping[str, Any] | None,
     ) -> AdaptTrialProgram:
         """Reset the device (the mounted tool stays), plan the tool change, return the trial."""
-        if task not in TASKS:
-            raise ValueError(f"task must be one of {TASKS}, got {task!r}")
-        if mode not in MODES:
-            raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+        require_choice("task", task, TASKS)
+        require_choice("mode", mode, MODES)
         if not (math.isfinite(difficulty) and difficulty > 0.0):
             raise ValueError(f"difficulty must be finite and > 0, got {difficulty}")
         if not (math.isfinite(duration_s) and duration_s >= self.min_duration_s(task)):

@@ -37,7 +37,7 @@ from typing import Any
 
 import numpy as np
 
-from devices.base import Device, StationDriver, TrialOutcome, TrialProgram
+from devices.base import Device, StationDriver, TrialOutcome, TrialProgram, require_choice
 from devices.pneu_wrex.control import (
     AdaptiveParams,
     TimeBasis,
@@ -251,10 +251,8 @@ class PneuWrexDriver(StationDriver):
         learned_state: Mapping[str, Any] | None,
     ) -> TrialProgram:
         """Reset the device at the protocol's start and return the trial program."""
-        if task not in TASKS:
-            raise ValueError(f"task {task!r} unknown; tasks: {TASKS}")
-        if mode not in MODES:
-            raise ValueError(f"mode {mode!r} unknown; modes: {MODES}")
+        require_choice("task", task, TASKS)
+        require_choice("mode", mode, MODES)
         if not 0.0 <= difficulty <= 1.0:
             raise ValueError(f"difficulty must be in [0, 1], got {difficulty}")
         if duration_s <= 0.0:

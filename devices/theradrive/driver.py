@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from devices.base import StationDriver
+from devices.base import StationDriver, require_choice
 from devices.theradrive.adaptive import MODES, AdaptiveParams, Mode, clamp_stiffness
 from devices.theradrive.field import NODE_COUNT, FieldParams
 from devices.theradrive.impedance import PidParams
@@ -106,10 +106,8 @@ class TheradriveDriver(StationDriver):
         learned_state: Mapping[str, Any] | None,
     ) -> TheradriveTrialProgram:
         """Reset the device for one tracking trial and return its program."""
-        if task not in TASKS:
-            raise ValueError(f"task must be one of {TASKS}, got {task!r}")
-        if mode not in MODES:
-            raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+        require_choice("task", task, TASKS)
+        require_choice("mode", mode, MODES)
         if not (math.isfinite(difficulty) and difficulty > 0.0):
             raise ValueError(f"difficulty must be finite and > 0, got {difficulty}")
         if not (math.isfinite(duration_s) and duration_s >= self._device.control_period_s):
