@@ -4,9 +4,9 @@ Each patient's session is ADAPT's (seed 000 §IV): a pre-test, practice trials a
 the tasks by eq. 14 and at difficulties set by eq. 15, and a post-test, over a task bank that
 spans every station's tasks (`scheduler.task_bank`). The runner assigns free, alive stations
 to patients who are not on another station and not paused, taking each patient's next trials
-in plan order (looking a few trials ahead, so a patient whose next task's station is taken
-practises elsewhere meanwhile). A station that drops out keeps its trial pending until it is
-back; other stations go on.
+in plan order (looking a few trials ahead within the current phase, so a patient whose next
+task's station is taken practises elsewhere meanwhile). A station that drops out keeps its
+trial pending until it is back; other stations go on.
 
 Everything is recomputed from the patient history (plan, difficulty, what is done), so a
 scheduler restarted after a crash resumes the session without losing or repeating a trial.
@@ -44,7 +44,9 @@ __all__ = ["ClinicSessionRunner", "session_tasks"]
 
 log = logging.getLogger(__name__)
 
-#: How many of a patient's next planned trials may be taken out of order to use a free station.
+#: How many of a patient's next planned trials may be taken out of order to use a free station
+#: (never across a phase: eq. 14 allocates practice from the whole pre-test, and the post-test
+#: measures what the practice taught).
 _LOOKAHEAD = 3
 
 
@@ -175,7 +177,8 @@ class ClinicSessionRunner:
         if patient.paused or patient.station is not None:
             return None
         pending = [t for t in self._plan(pid) if t.index not in self._settled(pid)]
-        for trial in pending[:_LOOKAHEAD]:
+        phase = pending[0].phase if pending else None
+        for trial in [t for t in pending if t.phase == phase][:_LOOKAHEAD]:
             if self._specs[trial.task].device_kind == device_kind:
                 return trial
         return None

@@ -154,9 +154,10 @@ def _check_histories(histories) -> None:  # type: ignore[no-untyped-def]
         assert len({t.trial_id for t in trials}) == len(trials)
         aborted = [t for t in trials if t.status == "aborted"]
         assert all(t.abort_reason == "scheduler_link_lost" for t in aborted), aborted
-        # Every patient practised on every station, and the phases are in order.
+        # Every patient practised on every station, and the phases ran in order in time (no
+        # practice before the whole pre-test, no post-test before the last practice trial).
         assert {t.station_id for t in completed} == {sid for sid, _ in STATIONS}, pid
-        phases = [t.phase for t in sorted(completed, key=lambda t: t.trial_index)]
+        phases = [t.phase for t in sorted(completed, key=lambda t: t.started_at)]
         assert phases == ["pretest"] * 3 + ["practice"] * 3 + ["posttest"] * 3, (pid, phases)
         # One station at a time: this patient's trials never overlap in wall time.
         spans = sorted((t.started_at, t.ended_at) for t in trials)
