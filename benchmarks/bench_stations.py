@@ -139,6 +139,29 @@ def rfwr_prediction_us(calls: int = 20_000) -> dict[str, float]:
     return costs
 
 
+def wrex_controller_us(ticks: int = 20_000) -> dict[str, float]:
+    """Cost of one Pneu-WREX controller tick (eq. 1 and 15 of seed 002), per variant of seed
+    001, on the spatial-tracking trajectory; the controller alone, no physics."""
+    from devices.pneu_wrex.control import initial_state, step
+    from devices.pneu_wrex.protocols import build_trajectory
+    from devices.pneu_wrex.station import controller_params
+
+    trajectory = build_trajectory("spatial_tracking")
+    costs = {}
+    for mode in ("single_a", "multiple_a", "time_based"):
+        params = controller_params(mode, trajectory)
+        state = initial_state(params)
+        measured = np.zeros(14)  # the layout `step` reads: x, x', x_d, x_d', cycle time, segment
+        n = min(ticks, trajectory.ticks)
+        start = time.perf_counter()
+        for i in range(n):
+            measured[:3] = measured[6:9] = trajectory.pos_m[i]
+            measured[12], measured[13] = trajectory.cycle_time_s[i], trajectory.segment[i]
+            _, state = step(state, measured, params)
+        costs[mode] = (time.perf_counter() - start) / n * 1e6
+    return costs
+
+
 def _sim_s(metrics: dict) -> float:
     """Device time a trial ran (an ADAPT trial ends with its task, before `duration_s`)."""
     return metrics["loop_ticks"] * 1e-3
@@ -171,8 +194,12 @@ def main() -> None:
             f"{real['loop_lateness_max_us']:.0f} over {_sim_s(real):.0f} s "
             f"| {real['loop_overruns']:.0f} |"
         )
+    wrex = wrex_controller_us()
     rfwr = rfwr_prediction_us()
     lines += [
+        "",
+        "Pneu-WREX controller alone, one tick, in us: "
+        + ", ".join(f"{mode} {cost:.1f}" for mode, cost in wrex.items()),
         "",
         "ADAPT task models, one torque prediction (RFWR over Karnopp local models), in us: "
         + ", ".join(f"{task} {cost:.1f}" for task, cost in rfwr.items()),
