@@ -100,8 +100,10 @@ def _adapt(task: str, metric: str, p_ref: float, alpha: float, d_max: float) -> 
 #:   possible performance", §IV); α < 0 (seed 000): the threshold rises until the push reaches
 #:   18 N. |α| · P_ref ≈ 0.3.
 #: * Pneu-WREX spatial tracking / side to side, RMS error: a target error of 0.02 m, below the
-#:   0.022 m that counts as a successful trial; α < 0 because error rises with cursor speed
-#:   0.12 · (0.5 + D) m/s; |α| · P_ref = 0.3.
+#:   0.022 m that counts as a successful trial; D scales the forgetting rate (tau = 10 s / D,
+#:   D = 1 seed 002's tau; the cursor keeps the paper's 0.12 m/s), and α < 0 because the error
+#:   rises with D (at rest the unsupported weight sags ∝ D, eq. 18 of seed 002); |α| · P_ref =
+#:   0.3. Tests at D = 1: the paper's controller.
 #: * Theradrive tracking, time on target (|e| ≤ half the 0.25 rad / D target RMS): 0.52, just
 #:   above the 0.5 that counts as success; α > 0 as a smaller target lowers it; the loop gain
 #:   D · dP/dD ≈ −0.25, so α = 1.2.
@@ -121,10 +123,10 @@ DEFAULT_TASK_BANK: tuple[TaskSpec, ...] = (
             performance_metric="rms_error_m",
             p_ref=0.02,
             alpha=-15.0,
-            difficulty_min=0.1,
-            difficulty_max=2.0,
-            difficulty_initial=0.5,
-            test_difficulty=0.5,
+            difficulty_min=0.25,
+            difficulty_max=4.0,
+            difficulty_initial=1.0,
+            test_difficulty=1.0,
             success_metric="rms_error_m",
             success_max=0.022,
         )

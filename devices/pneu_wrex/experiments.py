@@ -29,7 +29,7 @@ _FIG5_FM = (16.0, 53.0)
 
 def _trial(driver, task, mode, fm, weight, seed, duration_s=1e4, keep_rows=False):
     program = driver.start_trial(
-        task=task, mode=mode, difficulty=0.5, duration_s=duration_s, seed=seed,
+        task=task, mode=mode, difficulty=1.0, duration_s=duration_s, seed=seed,
         patient={"fugl_meyer": fm, "arm_weight_n": weight}, learned_state=None,
     )  # fmt: skip
     rows = []

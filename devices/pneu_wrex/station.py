@@ -11,8 +11,14 @@ Modes (the controller on the station, chosen per trial):
   sigma = spacing, overlap alpha = min(0.5, 3 sigma / T), tau = 10 s;
 * ``backdrive``: zero desired force (the "without assistance" condition of seed 002).
 
-`difficulty` in [0, 1] sets the cursor's peak speed, 0.12 (0.5 + difficulty) m/s: 0.5 is the
-paper's 0.12 m/s, 0 half of it, 1 one and a half times. `duration_s` caps the trial; it ends
+`difficulty` D > 0 (at most 4) scales the forgetting rate: tau = 10 s / D, so D = 1 is seed
+002's tau = 10 s, D = 2 forgets twice as fast (less assistance: at rest the robot settles at
+-tau g_I x~, eq. 18, so the unsupported part of the arm's weight sags about D times as far) and
+D = 0.5 half as fast. The cursor keeps the paper's 0.12 m/s peak speed at every D: the error of
+a patient under forgetting is set by that sag far more than by speed (0.0255-0.0259 m over
+cursor speeds of 0.106-0.120 m/s for an FM 25 patient in a clinic session), so a speed-based
+difficulty gave eq. 15 of seed 000 nothing to act on. Without forgetting
+(``aan_no_forgetting``, ``backdrive``) D changes nothing. `duration_s` caps the trial; it ends
 sooner when the protocol is complete. Errors are measured in the frontal x-z plane, as the
 paper's task is (y is not part of it).
 
@@ -66,15 +72,19 @@ CHANNELS = (
 _SCHEMA = "pneu_wrex/1"
 _TIME_SPACING_S = 0.25
 _CLINICAL_TAU_S = 10.0
+_MAX_DIFFICULTY = 4.0  # tau = 2.5 s: the robot lets go of a held arm within a few seconds
+_PEAK_SPEED_M_S = 0.12  # seed 002's cursor
 
 
-def controller_params(mode: str, trajectory: Trajectory, **overrides: Any) -> AdaptiveParams | None:
-    """The controller parameters of a mode on a trajectory (None for backdrive)."""
-    if mode not in MODES:
-        raise ValueError(f"mode {mode!r} unknown; modes: {MODES}")
+def controller_params(
+    mode: str, trajectory: Trajectory, *, difficulty: float = 1.0, **overrides: Any
+) -> AdaptiveParams | None:
+    """The controller parameters of a mode on a trajectory at a difficulty (None: backdrive)."""
+    require_choice("mode", mode, MODES)
     if mode == "backdrive":
         return None
-    fields: dict[str, Any] = {"tau_s": None if mode == "aan_no_forgetting" else _CLINICAL_TAU_S}
+    tau_s = None if mode == "aan_no_forgetting" else _CLINICAL_TAU_S / difficulty
+    fields: dict[str, Any] = {"tau_s": tau_s}
     if mode == "multiple_a":
         fields["n_models"] = trajectory.segments_per_cycle
     if mode == "time_based":
@@ -98,13 +108,15 @@ def learned_key(mode: str, task: str) -> str:
 class _Program(TrialProgram):
     telemetry_channels = CHANNELS
 
-    def __init__(self, driver: PneuWrexDriver, *, task, mode, trajectory, ticks, seed, patient,
-                 learned_state) -> None:  # fmt: skip
+    def __init__(self, driver: PneuWrexDriver, *, task, mode, difficulty, trajectory, ticks,
+                 seed, patient, learned_state) -> None:  # fmt: skip
         self._sim = driver.sim
         self._traj = trajectory
         self._ticks = ticks
         self._tick = 0
-        self._params = controller_params(mode, trajectory, **driver.controller_overrides)
+        self._params = controller_params(
+            mode, trajectory, difficulty=difficulty, **driver.controller_overrides
+        )
         self._key = learned_key(mode, task)
         self._learned = dict(learned_state or {})
         self._state = None
@@ -253,13 +265,13 @@ class PneuWrexDriver(StationDriver):
         """Reset the device at the protocol's start and return the trial program."""
         require_choice("task", task, TASKS)
         require_choice("mode", mode, MODES)
-        if not 0.0 <= difficulty <= 1.0:
-            raise ValueError(f"difficulty must be in [0, 1], got {difficulty}")
+        if not (math.isfinite(difficulty) and 0.0 < difficulty <= _MAX_DIFFICULTY):
+            raise ValueError(f"difficulty must be in (0, {_MAX_DIFFICULTY}], got {difficulty}")
         if duration_s <= 0.0:
             raise ValueError(f"duration_s must be > 0, got {duration_s}")
         params = PatientParams(**{**dict(patient), "period_s": self.sim.control_period_s})
         trajectory = build_trajectory(
-            task, peak_speed_m_s=0.12 * (0.5 + difficulty), period_s=self.sim.control_period_s
+            task, peak_speed_m_s=_PEAK_SPEED_M_S, period_s=self.sim.control_period_s
         )
         if learned_state and learned_state.get("schema", _SCHEMA) != _SCHEMA:
             raise ValueError(f"learned_state schema {learned_state.get('schema')!r} != {_SCHEMA}")
@@ -268,6 +280,6 @@ class PneuWrexDriver(StationDriver):
         self.sim.reset(rng=np.random.default_rng(seed))
         ticks = min(trajectory.ticks, round(duration_s / self.sim.control_period_s))
         return _Program(
-            self, task=task, mode=mode, trajectory=trajectory, ticks=ticks, seed=seed,
-            patient=params, learned_state=learned_state,
+            self, task=task, mode=mode, difficulty=difficulty, trajectory=trajectory,
+            ticks=ticks, seed=seed, patient=params, learned_state=learned_state,
         )  # fmt: skip

@@ -83,9 +83,9 @@ def test_trajectory_peak_speed_and_targets():
     assert np.ptp(spatial.targets_m[:, 2]) == pytest.approx(0.13)
 
 
-def _run(driver, *, mode="aan_forgetting", seconds=3.0, learned=None, seed=3, fm=30.0):
+def _run(driver, *, mode="aan_forgetting", seconds=3.0, learned=None, seed=3, fm=30.0, d=1.0):
     program = driver.start_trial(
-        task="side_to_side", mode=mode, difficulty=0.5, duration_s=seconds, seed=seed,
+        task="side_to_side", mode=mode, difficulty=d, duration_s=seconds, seed=seed,
         patient={"fugl_meyer": fm}, learned_state=learned,
     )  # fmt: skip
     rows = [program.tick().copy() for _ in range(round(seconds * 1000))]
@@ -117,13 +117,25 @@ def test_every_mode_runs_and_bad_arguments_are_value_errors():
     with pytest.raises(ValueError, match="mode"):
         _run(driver, mode="nope")
     with pytest.raises(ValueError, match="fugl_meyer"):
-        driver.start_trial(task="side_to_side", mode="backdrive", difficulty=0.5, duration_s=1,
+        driver.start_trial(task="side_to_side", mode="backdrive", difficulty=1.0, duration_s=1,
                            seed=0, patient={"fugl_meyer": 99}, learned_state=None)  # fmt: skip
+
+
+def test_difficulty_is_the_forgetting_rate_less_help_more_error():
+    # tau = 10 s / D: over 30 s of side-to-side an FM 25 patient gets less assistance and
+    # tracks worse as D rises (measured 86 / 74 / 59 % and 1.2 / 1.8 / 2.8 cm at D = 0.5, 1, 2)
+    runs = [_run(PneuWrexDriver(), seconds=30.0, fm=25.0, d=d)[0].metrics for d in (0.5, 1.0, 2.0)]
+    assist = [m["mean_assist_pct_arm_weight"] for m in runs]
+    error = [m["rms_error_m"] for m in runs]
+    assert assist[0] > assist[1] + 5.0 > assist[2] + 10.0, assist
+    assert error[0] < error[1] < error[2], error
+    with pytest.raises(ValueError, match="difficulty"):
+        _run(PneuWrexDriver(), d=0.0)
 
 
 def test_estop_raises_safety_error():
     driver = PneuWrexDriver()
-    program = driver.start_trial(task="side_to_side", mode="aan_forgetting", difficulty=0.5,
+    program = driver.start_trial(task="side_to_side", mode="aan_forgetting", difficulty=1.0,
                                  duration_s=1, seed=0, patient={}, learned_state=None)  # fmt: skip
     program.tick()
     driver.supervisor.request_stop("test")
@@ -135,7 +147,7 @@ def test_estop_raises_safety_error():
 def _telemetry(seed: int, ticks: int = 1500) -> np.ndarray:
     driver = PneuWrexDriver()
     program = driver.start_trial(
-        task="side_to_side", mode="aan_forgetting", difficulty=0.5, duration_s=ticks / 1000,
+        task="side_to_side", mode="aan_forgetting", difficulty=1.0, duration_s=ticks / 1000,
         seed=seed, patient={"fugl_meyer": 30}, learned_state=None,
     )  # fmt: skip
     return np.array([program.tick().copy() for _ in range(ticks)])
