@@ -7,6 +7,7 @@ their handles, and an unclosed session hangs the process at exit (DESIGN.md §6)
 from __future__ import annotations
 
 import json
+import threading
 import time
 from typing import Literal
 
@@ -36,19 +37,28 @@ def zenoh_config(bus: BusConfig, *, mode: Mode) -> zenoh.Config:
     return conf
 
 
-def open_session(bus: BusConfig, *, mode: Mode = "client", wait_s: float = 0.0) -> zenoh.Session:
+def open_session(
+    bus: BusConfig,
+    *,
+    mode: Mode = "client",
+    wait_s: float = 0.0,
+    stop: threading.Event | None = None,
+) -> zenoh.Session:
     """Open a session on the clinic bus, retrying for up to `wait_s` while the router starts.
 
-    Raises `TransportError` saying where it tried.
+    Raises `TransportError` saying where it tried, at once when `stop` is set meanwhile (a
+    process signalled before the router came up stops now, not after `wait_s`).
     """
     deadline = time.monotonic() + wait_s
+    stop = stop or threading.Event()
     while True:
         try:
             return zenoh.open(zenoh_config(bus, mode=mode))
         except zenoh.ZError as err:
+            where = list(bus.router_listen if mode == "router" else bus.connect)
             if time.monotonic() >= deadline:
-                where = list(bus.router_listen if mode == "router" else bus.connect)
                 raise TransportError(
                     f"cannot open a Zenoh {mode} session on {where}: {err}"
                 ) from None
-            time.sleep(0.05)
+            if stop.wait(0.05):
+                raise TransportError(f"stopped while waiting for the bus on {where}") from None

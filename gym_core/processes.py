@@ -54,7 +54,7 @@ def run_history_service(clinic: ClinicConfig) -> None:
     stop = stop_on_signals()
     with (
         HistoryStore(clinic.history_path) as store,
-        open_session(clinic.bus, wait_s=_ROUTER_WAIT_S) as session,
+        open_session(clinic.bus, wait_s=_ROUTER_WAIT_S, stop=stop) as session,
     ):
         service = HistoryService(clinic, session, store)
         logging.getLogger(__name__).info("history service on %s", clinic.history_path)

@@ -71,3 +71,20 @@ def test_demo_runs_a_session_and_reports_where_the_data_lives(tmp_path):
     assert all(os.path.exists(t["raw_data_path"]) for t in summary["trials"])
     assert "session demo-" in err  # the progress and the table go to stderr with --json
     assert time.monotonic() - started < 240
+
+
+@pytest.mark.parametrize("role", [("station", "run", "td1"), ("scheduler", "run")])
+def test_a_process_waiting_for_an_absent_router_stops_on_sigterm(clinic_file, role):
+    # No router runs: the process retries the bus for up to 30 s, and SIGTERM must end that.
+    proc = _rehab_gym(*role, "--config", str(clinic_file))
+    try:
+        time.sleep(3.0)  # past the imports, into the retry loop
+        assert proc.poll() is None, proc.communicate()
+        start = time.monotonic()
+        proc.send_signal(signal.SIGTERM)
+        _out, err = proc.communicate(timeout=10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert time.monotonic() - start < 3.0, err
+    assert "stopped while waiting for the bus" in err
