@@ -20,9 +20,10 @@ from devices.pneu_wrex.station import PneuWrexDriver
 __all__ = ["run_pneu_wrex_experiment", "run_rosati_experiment"]
 
 Progress = Callable[[str, float], None] | None
-_WIDE_UPSILON = effective_gains(
-    AdaptiveParams(), SpatialBasis(sigma_m=0.10).build().values(np.array([-0.15, 0.30, -0.25]))
-).upsilon
+#: An interior node of the stated grid (middle y and z layers), where upsilon = g^T g is taken.
+_INTERIOR_NODE_M = np.array([-0.15, 0.30, -0.25])
+#: The stated grid with sigma widened to the 10 cm spacing: upsilon comes out at the printed 5.45.
+_PAPER_UPSILON_BASIS = SpatialBasis(sigma_m=0.10)
 _COHORT_FM = (10.0, 22.0, 35.0, 48.0, 60.0)
 _FIG5_FM = (16.0, 53.0)
 
@@ -42,7 +43,7 @@ def _trial(driver, task, mode, fm, weight, seed, duration_s=1e4, keep_rows=False
 
 def _gains_metrics() -> dict:
     paper = AdaptiveParams()
-    node = np.array([-0.15, 0.30, -0.25])
+    node = _INTERIOR_NODE_M
     ours = effective_gains(paper, paper.grid.values(node))
     literal = effective_gains(
         paper.model_copy(update={"delta_per_s": 1.0 / 6.0}), paper.grid.values(node)
@@ -109,7 +110,7 @@ def _paper_upsilon_cohort(weights: np.ndarray, progress) -> tuple[np.ndarray, np
     to the spacing; widening sigma to 10 cm keeps the grid's extent over the targets. This run
     separates what eq. 18-19 predict from the gain lost to the stated grid.
     """
-    driver = PneuWrexDriver(controller_overrides={"basis": SpatialBasis(sigma_m=0.10)})
+    driver = PneuWrexDriver(controller_overrides={"basis": _PAPER_UPSILON_BASIS})
     errors, assists = [], []
     for i, (fm, w) in enumerate(zip(_COHORT_FM, weights, strict=True)):
         metrics, _ = _trial(driver, "side_to_side", "aan_forgetting", fm, float(w), seed=100 + i)
@@ -144,6 +145,9 @@ def run_pneu_wrex_experiment(out_dir: Path, *, seed: int = 0, progress: Progress
     err_n = np.array([m["final_vertical_error_m"] for m in cohort["no_forgetting"]]) * 100
     slope, _intercept, r2 = _linear_fit(fm, assist_f)
     err_wide, assist_wide = _paper_upsilon_cohort(weights, progress)
+    wide_upsilon = effective_gains(
+        AdaptiveParams(), _PAPER_UPSILON_BASIS.build().values(_INTERIOR_NODE_M)
+    ).upsilon
     wide_slope, _intercept, wide_r2 = _linear_fit(fm, assist_wide)
     relaxed = {}
     for j, fm_r in enumerate(_FIG5_FM):
@@ -184,7 +188,7 @@ def run_pneu_wrex_experiment(out_dir: Path, *, seed: int = 0, progress: Progress
         "tracking_error_forgetting_max_cm_paper_upsilon": {
             "value": float(err_wide.max()), "paper": "under 2 cm",
             "note": "the forgetting cohort on a grid with the paper's upsilon (10 cm, sigma "
-            f"= 10 cm; upsilon {_WIDE_UPSILON:.2f}), per patient {err_wide.round(2).tolist()} cm; "
+            f"= 10 cm; upsilon {wide_upsilon:.2f}), per patient {err_wide.round(2).tolist()} cm; "
             f"assistance {assist_wide.round(1).tolist()} % arm weight, slope "
             f"{wide_slope:.2f} %/FM, R^2 {wide_r2:.2f}",
         },
