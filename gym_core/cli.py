@@ -81,12 +81,19 @@ def up(config: Annotated[Path, typer.Argument(help="Clinic file (TOML).")]) -> N
     from .clinic import running_clinic
     from .processes import stop_on_signals
 
+    def warn(note: str) -> None:
+        err_console.print(f"[yellow]{note}[/]")
+
     stop = stop_on_signals()
-    with running_clinic(config, on_note=console.print) as (clinic, _client, supervisor):
+    with running_clinic(config, on_note=console.print, on_restart=warn, stop=stop) as (
+        clinic,
+        _client,
+        supervisor,
+    ):
         console.print(f"logs in {clinic.data_dir / 'logs'}; Ctrl-C stops the clinic")
         while not stop.wait(1.0):
             for note in supervisor.check():
-                err_console.print(f"[yellow]{note}[/]")
+                warn(note)
     console.print("clinic stopped")
 
 

@@ -54,8 +54,18 @@ class ClinicClient:
                 found.add(f"{ClinicKeys.chunk(key, -2)}/{ClinicKeys.last_chunk(key)}")
         return found
 
-    def wait_until_alive(self, expected: set[str], timeout_s: float) -> None:
-        """Block until every `role/id` in `expected` is alive, or `TransportError`."""
+    def wait_until_alive(
+        self,
+        expected: set[str],
+        timeout_s: float,
+        *,
+        while_waiting: Callable[[], None] = lambda: None,
+    ) -> None:
+        """Block until every `role/id` in `expected` is alive, or `TransportError`.
+
+        `while_waiting` runs between polls (a supervisor restarts what crashed meanwhile; it
+        may raise to give up).
+        """
         deadline = time.monotonic() + timeout_s
         while not expected <= (seen := self.alive()):
             if time.monotonic() > deadline:
@@ -63,6 +73,7 @@ class ClinicClient:
                 raise TransportError(
                     f"not up after {timeout_s:.0f} s: {missing} (alive: {sorted(seen)})"
                 )
+            while_waiting()
             time.sleep(0.1)
 
     def station_statuses(self, *, listen_s: float = 1.0) -> dict[str, StationStatus]:

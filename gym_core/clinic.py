@@ -7,6 +7,7 @@ These are the typed functions behind `rehab-gym up`, `rehab-gym demo` and
 from __future__ import annotations
 
 import socket
+import threading
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -79,12 +80,18 @@ def running_clinic(
     config_path: Path,
     *,
     on_note: Callable[[str], None] = lambda _note: None,
+    on_restart: Callable[[str], None] | None = None,
     dashboard_args: list[str] | None = None,
+    stop: threading.Event | None = None,
 ) -> Iterator[tuple[ClinicConfig, ClinicClient, Supervisor]]:
     """Start every process of the clinic file, wait until all are up, stop them on exit.
 
+    While it waits, a process that crashes is restarted (`on_restart` gets the supervisor's
+    line; `on_note` if None), and `stop` being set ends the wait with `TransportError`.
     `dashboard_args` (the arguments of `rehab-gym dashboard`) adds a dashboard process.
     """
+    stop = stop or threading.Event()
+    on_restart = on_restart or on_note
     clinic = load_config(config_path)
     if not clinic.stations:
         raise ConfigError(f"{config_path}: stations: a clinic needs at least one station")
@@ -95,13 +102,24 @@ def running_clinic(
         dashboard_args=dashboard_args,
     )
     supervisor = Supervisor(specs, clinic.data_dir / "logs")
-    with supervisor, open_session(clinic.bus, wait_s=_STARTUP_S) as session:
+
+    def _supervise() -> None:
+        # Another client can see a process up (and kill it) before this one does: the clinic
+        # is supervised from its first second, not from when this wait ends.
+        for note in supervisor.check():
+            on_restart(note)
+        if given_up := [spec.name for spec in supervisor.specs if not spec.restart]:
+            raise TransportError(f"{', '.join(given_up)} kept crashing at startup")
+        if stop.is_set():
+            raise TransportError("stopped before the clinic was up")
+
+    with supervisor, open_session(clinic.bus, wait_s=_STARTUP_S, stop=stop) as session:
         client = ClinicClient(session, clinic.name)
         expected = {"history/main", "scheduler/main"} | {f"station/{s.id}" for s in clinic.stations}
         if dashboard_args is not None:
             expected.add("dashboard/main")
         try:
-            client.wait_until_alive(expected, _STARTUP_S)
+            client.wait_until_alive(expected, _STARTUP_S, while_waiting=_supervise)
         except TransportError as err:
             raise TransportError(f"{err}; see the logs in {clinic.data_dir / 'logs'}") from None
         on_note(f"clinic {clinic.name!r} is up: {', '.join(sorted(expected))}")

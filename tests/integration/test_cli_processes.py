@@ -40,7 +40,7 @@ def test_up_starts_every_process_restarts_a_crashed_station_and_stops_cleanly(cl
             client.wait_until_alive(expected, 120)
             children = psutil.Process(up.pid).children()
             assert len(children) == 4  # router, history, scheduler, station
-            station = next(c for c in children if "station" in " ".join(c.cmdline()))
+            station = next(c for c in children if _role(c) == "station")
             station.send_signal(signal.SIGKILL)
             wait_for(lambda: "station/td1" not in client.alive(), 10, "the station to vanish")
             client.wait_until_alive(expected, 120)
@@ -51,6 +51,59 @@ def test_up_starts_every_process_restarts_a_crashed_station_and_stops_cleanly(cl
             up.kill()
     assert up.returncode == 0, err
     assert "clinic stopped" in out and "restart 1" in err
+    for child in children:
+        assert not psutil.pid_exists(child.pid) or child.status() == psutil.STATUS_ZOMBIE
+
+
+def _role(child: psutil.Process) -> str:
+    """The `rehab-gym` command a child of `up` runs: router, history, scheduler or station."""
+    try:
+        return child.cmdline()[3]  # python -m gym_core.cli <role> ...
+    except (psutil.Error, IndexError):  # exited, or not yet exec'd
+        return ""
+
+
+def _children_of(up: subprocess.Popen[str], count: int) -> list[psutil.Process]:
+    def started() -> list[psutil.Process] | None:
+        kids = psutil.Process(up.pid).children()
+        return kids if len(kids) == count and all(_role(k) for k in kids) else None
+
+    return wait_for(started, 30, f"`up` to start {count} processes")  # type: ignore[return-value]
+
+
+def test_up_restarts_a_station_that_crashes_before_the_clinic_is_up(clinic, clinic_file):
+    # Killed at once, the station dies before `up` has seen it alive: `up` must supervise
+    # while it still waits for the clinic, not only once it has reported it up.
+    up = _rehab_gym("up", str(clinic_file))
+    try:
+        children = _children_of(up, 4)
+        next(c for c in children if _role(c) == "station").send_signal(signal.SIGKILL)
+        with open_session(clinic.bus, wait_s=60) as session:
+            ClinicClient(session, clinic.name).wait_until_alive(
+                {"history/main", "scheduler/main", "station/td1"}, 120
+            )
+        up.send_signal(signal.SIGTERM)
+        out, err = up.communicate(timeout=30)
+    finally:
+        if up.poll() is None:
+            up.kill()
+    assert up.returncode == 0, err
+    assert "is up" in out and "restart 1" in err
+
+
+def test_up_stops_on_sigterm_before_the_clinic_is_up(clinic_file):
+    up = _rehab_gym("up", str(clinic_file))
+    try:
+        children = _children_of(up, 4)
+        start = time.monotonic()
+        up.send_signal(signal.SIGTERM)
+        out, err = up.communicate(timeout=30)
+    finally:
+        if up.poll() is None:
+            up.kill()
+    # Stopped while its own bus session opens, or while it waits for the processes.
+    assert time.monotonic() - start < 10.0
+    assert "error: stopped " in err and "is up" not in out
     for child in children:
         assert not psutil.pid_exists(child.pid) or child.status() == psutil.STATUS_ZOMBIE
 
