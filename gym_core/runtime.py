@@ -430,6 +430,8 @@ class StationRuntime:
         started_at: str,
         raw_path: Path,
     ) -> None:
+        metrics = {k: float(v) for k, v in outcome.metrics.items() if math.isfinite(v)}
+        rule = command.success_rule
         result = TrialResult(
             trial_id=command.trial_id,
             session_id=command.session_id,
@@ -443,9 +445,9 @@ class StationRuntime:
             mode=command.mode,
             difficulty=command.difficulty,
             status="aborted" if abort_reason else "completed",
-            success=outcome.success and not abort_reason,
+            success=outcome.success and not abort_reason and (rule is None or rule.judge(metrics)),
             abort_reason=abort_reason,
-            metrics={k: float(v) for k, v in outcome.metrics.items() if math.isfinite(v)},
+            metrics=metrics,
             learned_state=outcome.learned_state,
             device_duration_s=self._driver.device.time_s,
             started_at=started_at,

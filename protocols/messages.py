@@ -7,6 +7,7 @@ Batched 1 kHz telemetry is not here: it travels as binary frames (`protocols.tel
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, StringConstraints
@@ -33,6 +34,7 @@ __all__ = [
     "SessionRequest",
     "StartTrial",
     "StationStatus",
+    "SuccessRule",
     "TrialAck",
     "TrialResult",
 ]
@@ -75,6 +77,28 @@ class StationStatus(Message):
     pending_results: int = 0
 
 
+class SuccessRule(BaseModel):
+    """When a trial counts as a success: `minimum <= metrics[metric] <= maximum`.
+
+    The scheduler sends its task's rule with each trial, so the `success` a station files is
+    the verdict eq. 14 of seed 000 counts, on every device (a missing metric is a failure).
+    """
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    metric: str
+    minimum: float | None = None
+    maximum: float | None = None
+
+    def judge(self, metrics: Mapping[str, float]) -> bool:
+        """Whether these metrics meet the rule."""
+        value = metrics.get(self.metric)
+        if value is None:
+            return False
+        low_ok = self.minimum is None or value >= self.minimum
+        return low_ok and (self.maximum is None or value <= self.maximum)
+
+
 class StartTrial(Message):
     """Scheduler -> station: run one trial (the station's `cmd` queryable)."""
 
@@ -94,6 +118,8 @@ class StartTrial(Message):
     #: Where the trial sits in an adaptive schedule (seed 000 §IV); carried into the result.
     phase: Phase = ""
     session_index: int = Field(default=0, ge=0)
+    #: None: the device's own verdict (e.g. the trial ran to its end).
+    success_rule: SuccessRule | None = None
 
 
 class AbortTrial(Message):

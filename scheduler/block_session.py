@@ -14,6 +14,7 @@ from protocols import SessionPlan, StartTrial, TrialResult
 
 from .link import StationLink, device_patient
 from .schedule import BlockSchedule
+from .task_bank import success_rule_for
 
 __all__ = ["run_block_session"]
 
@@ -46,6 +47,7 @@ def run_block_session(link: StationLink, clinic: ClinicConfig, plan: SessionPlan
             seed=spec.seed,
             patient=patient,
             learned_state=learned,
+            success_rule=success_rule_for(device, spec.task),
         )
         result = _run_until_done(link, clinic, plan, command)
         if result is None:

@@ -206,6 +206,7 @@ class ClinicSessionRunner:
             learned_state=patient.learned.get(spec.device_kind),
             phase=trial.phase,
             session_index=patient.session_index,
+            success_rule=spec.success_rule,
         )
         threading.Thread(target=self._run, args=(pid, sid, command), daemon=True).start()
 

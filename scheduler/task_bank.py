@@ -9,23 +9,35 @@ difficulty in the test session").
 Sign of α (seed 000 §IV: "α must be negative for doorbell pushing and positive for the other
 two tasks"): eq. 15 settles at P_t = P_ref only if α · dP/dD < 0. A harder rotary tool (stiffer,
 eq. 6) turns less far and a harder Theradrive target is smaller, so P falls with D and α > 0; the
-doorbell's threshold force rises with D and the patient pushes harder to meet it, and a faster
-Pneu-WREX cursor is tracked with a larger error, so P rises with D and α < 0. Each |α| is chosen
-so that the loop gain |α · D · dP/dD| is about 0.3 per trial at P_ref: one trial corrects about
-a third of a deviation, and the ~15 % trial-to-trial noise moves D by about 5 %.
+doorbell's threshold force rises with D and the patient pushes harder to meet it, and a Pneu-WREX
+controller that forgets faster leaves a larger tracking error, so P rises with D and α < 0. Each
+|α| is chosen so that the loop gain |α · D · dP/dD| is about 0.3 per trial at P_ref: one trial
+corrects about a third of a deviation, and the ~15 % trial-to-trial noise moves D by about 5 %.
 
 Success (for the performance error) is `success_min ≤ metrics[success_metric] ≤ success_max`;
-for ADAPT's 0/1 `success` metric that is `success_min = 0.5`. Pneu-WREX and Theradrive report
-only trial completion as success, so their test trials are judged on the performance metric.
+for ADAPT's 0/1 `success` metric that is `success_min = 0.5`. Pneu-WREX and Theradrive have no
+success rule of their own (a trial that ran to its end is all they know), so theirs is on the
+performance metric. Every trial command carries its task's rule (`SuccessRule`), so the
+`success` in the history is this verdict on every device.
 """
 
 from __future__ import annotations
 
+import math
 from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-__all__ = ["DEFAULT_TASK_BANK", "DeviceKind", "TaskSpec", "TherapistOverrides", "tasks_named"]
+from protocols import SuccessRule
+
+__all__ = [
+    "DEFAULT_TASK_BANK",
+    "DeviceKind",
+    "TaskSpec",
+    "TherapistOverrides",
+    "success_rule_for",
+    "tasks_named",
+]
 
 DeviceKind = Literal["adapt_wrist", "pneu_wrex", "theradrive"]
 
@@ -65,10 +77,19 @@ class TaskSpec(BaseModel):
             raise ValueError("alpha must be nonzero (its sign depends on the task, eq. 15)")
         return self
 
+    @property
+    def success_rule(self) -> SuccessRule:
+        """The test rule, as sent to the station with each trial."""
+        low, high = self.success_min, self.success_max
+        return SuccessRule(
+            metric=self.success_metric,
+            minimum=low if math.isfinite(low) else None,
+            maximum=high if math.isfinite(high) else None,
+        )
+
     def succeeded(self, metrics: dict[str, float]) -> bool:
         """Whether a trial with these metrics is a success (a missing metric is a failure)."""
-        value = metrics.get(self.success_metric)
-        return value is not None and self.success_min <= value <= self.success_max
+        return self.success_rule.judge(metrics)
 
 
 def _adapt(task: str, metric: str, p_ref: float, alpha: float, d_max: float) -> TaskSpec:
@@ -159,6 +180,12 @@ def tasks_named(names: tuple[str, ...], bank: tuple[TaskSpec, ...] = DEFAULT_TAS
     if missing:
         raise KeyError(f"tasks {missing} not in the bank; known: {sorted(by_name)}")
     return tuple(by_name[name] for name in names)
+
+
+def success_rule_for(device_kind: str, task: str) -> SuccessRule | None:
+    """The bank's test rule for a station task (None if the bank does not schedule it)."""
+    name = f"{device_kind}/{task}"
+    return next((spec.success_rule for spec in DEFAULT_TASK_BANK if spec.name == name), None)
 
 
 class TherapistOverrides(BaseModel):

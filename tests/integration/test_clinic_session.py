@@ -27,6 +27,7 @@ from protocols import (
     SessionEvent,
     TrialResult,
 )
+from scheduler.task_bank import tasks_named
 
 from .procs import ClinicProcesses, wait_for
 
@@ -162,5 +163,9 @@ def _check_histories(histories) -> None:  # type: ignore[no-untyped-def]
         # One station at a time: this patient's trials never overlap in wall time.
         spans = sorted((t.started_at, t.ended_at) for t in trials)
         assert all(a_end <= b_start for (_, a_end), (b_start, _) in pairwise(spans)), pid
+        # The station filed the scheduler's verdict (its task's rule), on every device.
+        specs = {spec.name: spec for spec in tasks_named(TASKS)}
+        for t in completed:
+            assert t.success == specs[f"{t.device_kind}/{t.task}"].succeeded(t.metrics), t
         # The learned state of every device kind the patient used is in the history.
         assert {"adapt_wrist", "pneu_wrex", "theradrive"} <= set(history.learned_state), pid

@@ -12,6 +12,7 @@ from protocols import (
     AbortTrial,
     RejectionCounter,
     StartTrial,
+    SuccessRule,
     TelemetryHeader,
     TrialResult,
     decode,
@@ -112,3 +113,17 @@ def test_rejection_counter_counts_by_reason():
     counter.reject("ack", ProtocolError("worse"))
     assert counter.total == 4
     assert counter.most_common(1) == [("cmd: bad", 3)]
+
+
+def test_a_success_rule_judges_its_metric_within_its_bounds_and_fails_a_missing_one():
+    at_most = SuccessRule(metric="rms_error_m", maximum=0.022)
+    assert at_most.judge({"rms_error_m": 0.022}) and not at_most.judge({"rms_error_m": 0.0221})
+    at_least = SuccessRule(metric="time_on_target_fraction", minimum=0.5)
+    assert at_least.judge({"time_on_target_fraction": 0.9})
+    assert not at_least.judge({"time_on_target_fraction": 0.49})
+    assert not at_least.judge({"rms_error_m": 0.0})
+    command = StartTrial(
+        session_id="s", trial_id="t", trial_index=0, patient_id="p", task="tracking",
+        mode="assist", duration_s=10.0, seed=0, success_rule=at_most,
+    )  # fmt: skip
+    assert decode(encode(command), StartTrial).success_rule == at_most
