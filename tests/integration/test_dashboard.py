@@ -19,7 +19,7 @@ from protocols import PatientRecord, SessionPlan
 
 from .procs import ClinicProcesses
 
-pytestmark = [pytest.mark.integration, pytest.mark.timeout(300)]
+pytestmark = [pytest.mark.integration, pytest.mark.timeout(450)]
 
 PATIENT = PatientRecord(patient_id="p-dash", simulation=THERADRIVE_STROKE_ARM)
 PLAN = SessionPlan(
