@@ -1,4 +1,5 @@
-"""Shared fixtures: clinic files on free loopback ports, and isolated local Zenoh sessions."""
+"""Shared fixtures (clinic files on free loopback ports, isolated local Zenoh sessions) and the
+order the suite runs in."""
 
 from __future__ import annotations
 
@@ -11,6 +12,21 @@ import zenoh
 
 from gym_core.clinic import write_clinic_file
 from gym_core.config import ClinicConfig, load_config
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """Paper reproductions first, the seed-000 one (the longest, ~12 min) at their head.
+
+    Two xdist workers take whole modules in collection order, so a long module that starts
+    last sets the suite's wall time: longest first keeps the two workers busy to the end.
+    """
+
+    def rank(item: pytest.Item) -> int:
+        if item.get_closest_marker("reproduction") is None:
+            return 2
+        return 0 if item.path.name == "test_seed000.py" else 1
+
+    items.sort(key=rank)  # stable: each module keeps its own order
 
 
 @pytest.fixture

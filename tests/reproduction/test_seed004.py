@@ -23,6 +23,8 @@ import pytest
 
 from devices.theradrive.experiment import run_theradrive_experiment
 
+pytestmark = [pytest.mark.reproduction, pytest.mark.timeout(1800)]
+
 
 @pytest.fixture(scope="module")
 def report(tmp_path_factory: pytest.TempPathFactory) -> dict:
