@@ -8,6 +8,9 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
 
 import psutil
 import pytest
@@ -31,28 +34,20 @@ def _rehab_gym(*args: str, **kw) -> subprocess.Popen[str]:  # type: ignore[no-un
     )
 
 
-def test_up_starts_every_process_restarts_a_crashed_station_and_stops_cleanly(clinic, clinic_file):
+@contextmanager
+def _up(clinic_file: Path) -> Iterator[subprocess.Popen[str]]:
+    """`rehab-gym up` on the clinic file, killed at the end if the test left it running."""
     up = _rehab_gym("up", str(clinic_file))
     try:
-        with open_session(clinic.bus, wait_s=60) as session:
-            client = ClinicClient(session, clinic.name)
-            expected = {"history/main", "scheduler/main", "station/td1"}
-            client.wait_until_alive(expected, 120)
-            children = psutil.Process(up.pid).children()
-            assert len(children) == 4  # router, history, scheduler, station
-            station = next(c for c in children if _role(c) == "station")
-            station.send_signal(signal.SIGKILL)
-            wait_for(lambda: "station/td1" not in client.alive(), 10, "the station to vanish")
-            client.wait_until_alive(expected, 120)
-        up.send_signal(signal.SIGTERM)
-        out, err = up.communicate(timeout=30)
+        yield up
     finally:
         if up.poll() is None:
             up.kill()
-    assert up.returncode == 0, err
-    assert "clinic stopped" in out and "restart 1" in err
-    for child in children:
-        assert not psutil.pid_exists(child.pid) or child.status() == psutil.STATUS_ZOMBIE
+
+
+def _sigterm(up: subprocess.Popen[str]) -> tuple[str, str]:
+    up.send_signal(signal.SIGTERM)
+    return up.communicate(timeout=30)
 
 
 def _role(child: psutil.Process) -> str:
@@ -71,41 +66,52 @@ def _children_of(up: subprocess.Popen[str], count: int) -> list[psutil.Process]:
     return wait_for(started, 30, f"`up` to start {count} processes")  # type: ignore[return-value]
 
 
+def _all_stopped(children: list[psutil.Process]) -> bool:
+    return all(not psutil.pid_exists(c.pid) or c.status() == psutil.STATUS_ZOMBIE for c in children)
+
+
+def test_up_starts_every_process_restarts_a_crashed_station_and_stops_cleanly(clinic, clinic_file):
+    with _up(clinic_file) as up:
+        with open_session(clinic.bus, wait_s=60) as session:
+            client = ClinicClient(session, clinic.name)
+            expected = {"history/main", "scheduler/main", "station/td1"}
+            client.wait_until_alive(expected, 120)
+            children = psutil.Process(up.pid).children()
+            assert len(children) == 4  # router, history, scheduler, station
+            station = next(c for c in children if _role(c) == "station")
+            station.send_signal(signal.SIGKILL)
+            wait_for(lambda: "station/td1" not in client.alive(), 10, "the station to vanish")
+            client.wait_until_alive(expected, 120)
+        out, err = _sigterm(up)
+    assert up.returncode == 0, err
+    assert "clinic stopped" in out and "restart 1" in err
+    assert _all_stopped(children)
+
+
 def test_up_restarts_a_station_that_crashes_before_the_clinic_is_up(clinic, clinic_file):
     # Killed at once, the station dies before `up` has seen it alive: `up` must supervise
     # while it still waits for the clinic, not only once it has reported it up.
-    up = _rehab_gym("up", str(clinic_file))
-    try:
+    with _up(clinic_file) as up:
         children = _children_of(up, 4)
         next(c for c in children if _role(c) == "station").send_signal(signal.SIGKILL)
         with open_session(clinic.bus, wait_s=60) as session:
             ClinicClient(session, clinic.name).wait_until_alive(
                 {"history/main", "scheduler/main", "station/td1"}, 120
             )
-        up.send_signal(signal.SIGTERM)
-        out, err = up.communicate(timeout=30)
-    finally:
-        if up.poll() is None:
-            up.kill()
+        out, err = _sigterm(up)
     assert up.returncode == 0, err
     assert "is up" in out and "restart 1" in err
 
 
 def test_up_stops_on_sigterm_before_the_clinic_is_up(clinic_file):
-    up = _rehab_gym("up", str(clinic_file))
-    try:
+    with _up(clinic_file) as up:
         children = _children_of(up, 4)
         start = time.monotonic()
-        up.send_signal(signal.SIGTERM)
-        out, err = up.communicate(timeout=30)
-    finally:
-        if up.poll() is None:
-            up.kill()
+        out, err = _sigterm(up)
     # Stopped while its own bus session opens, or while it waits for the processes.
     assert time.monotonic() - start < 10.0
     assert "error: stopped " in err and "is up" not in out
-    for child in children:
-        assert not psutil.pid_exists(child.pid) or child.status() == psutil.STATUS_ZOMBIE
+    assert _all_stopped(children)
 
 
 def test_demo_runs_a_session_and_reports_where_the_data_lives(tmp_path):
