@@ -168,7 +168,7 @@ def clinic_blueprint(clinic: ClinicConfig) -> rrb.Blueprint:
         ),
         rrb.Horizontal(
             rrb.TimeSeriesView(
-                name="Performance and difficulty per patient and task (timeline: trial)",
+                name="Performance and difficulty per patient and task (on the trial timeline)",
                 origin="patients",
             ),
             rrb.TextLogView(name="Schedules", origin="patients"),
