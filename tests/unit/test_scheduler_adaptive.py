@@ -13,7 +13,13 @@ from scheduler.adaptive import (
     plan_session,
     update_difficulty,
 )
-from scheduler.task_bank import DEFAULT_TASK_BANK, TaskSpec, TherapistOverrides, tasks_named
+from scheduler.task_bank import (
+    DEFAULT_TASK_BANK,
+    TaskSpec,
+    TherapistOverrides,
+    success_rule_for,
+    tasks_named,
+)
 
 KNOB, JAR, BELL = tasks_named(("adapt_wrist/doorknob", "adapt_wrist/jar", "adapt_wrist/doorbell"))
 BANK = (KNOB, JAR, BELL)
@@ -150,3 +156,13 @@ def test_task_spec_validation() -> None:
         TaskSpec.model_validate(KNOB.model_dump() | {"alpha": 0.0})
     with pytest.raises(ValueError):
         TherapistOverrides(pinned_tasks={"a/b": 100}, session_trials=10)
+
+
+def test_every_bank_task_sends_its_test_rule_and_block_sessions_find_it() -> None:
+    for spec in DEFAULT_TASK_BANK:
+        assert success_rule_for(spec.device_kind, spec.task) == spec.success_rule
+    side_to_side = success_rule_for("pneu_wrex", "side_to_side")
+    assert side_to_side is not None and side_to_side.minimum is None
+    assert side_to_side.judge({"rms_error_m": 0.02})
+    assert not side_to_side.judge({"rms_error_m": 0.03})
+    assert success_rule_for("theradrive", "no_such_task") is None
