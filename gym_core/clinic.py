@@ -47,6 +47,24 @@ def free_port() -> int:
         return sock.getsockname()[1]
 
 
+def _bind_error(endpoint: str) -> str | None:
+    """Why a router could not listen on a `tcp/HOST:PORT` endpoint now, or None if it could."""
+    protocol, _, address = endpoint.partition("/")
+    host, _, port = address.split("?")[0].split("#")[0].rpartition(":")
+    if protocol != "tcp" or not port.isdigit():
+        return None  # other links: left to Zenoh
+    host = host.strip("[]")
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    with socket.socket(family, socket.SOCK_STREAM) as sock:
+        # As a listener does: a port still in TIME_WAIT from a clinic just stopped is free.
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            sock.bind((host, int(port)))
+        except OSError as err:
+            return err.strerror or str(err)
+    return None
+
+
 def write_clinic_file(
     folder: Path, *, name: str, stations: list[tuple[str, str]], port: int | None = None
 ) -> Path:
@@ -95,6 +113,14 @@ def running_clinic(
     clinic = load_config(config_path)
     if not clinic.stations:
         raise ConfigError(f"{config_path}: stations: a clinic needs at least one station")
+    for endpoint in clinic.bus.router_listen:
+        # A second `up` of a running clinic would join the first one's router with a second
+        # history service, scheduler and stations under the same ids.
+        if (problem := _bind_error(endpoint)) is not None:
+            raise GymError(
+                f"cannot listen on {endpoint} ({problem}): is clinic {clinic.name!r} already "
+                f"up? `rehab-gym clinic status -c {config_path}` tells"
+            )
     specs = clinic_processes(
         config_path.resolve(),
         [s.id for s in clinic.stations],
@@ -108,8 +134,8 @@ def running_clinic(
         # is supervised from its first second, not from when this wait ends.
         for note in supervisor.check():
             on_restart(note)
-        if given_up := [spec.name for spec in supervisor.specs if not spec.restart]:
-            raise TransportError(f"{', '.join(given_up)} kept crashing at startup")
+        if supervisor.given_up:
+            raise TransportError(f"{', '.join(supervisor.given_up)} kept crashing at startup")
         if stop.is_set():
             raise TransportError("stopped before the clinic was up")
 

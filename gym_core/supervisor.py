@@ -90,8 +90,13 @@ class Supervisor:
                 self._spawn(spec)
             else:
                 notes.append(f"{spec.name} exited with {code}; not restarted")
-                spec.restart = False
+                spec.restart, spec.popen = False, None  # reported once, not at every check
         return notes
+
+    @property
+    def given_up(self) -> list[str]:
+        """Names of the children that crashed too often to be restarted again."""
+        return [spec.name for spec in self.specs if not spec.restart]
 
     def stop(self) -> None:
         """SIGTERM every child (last started first), then SIGKILL what is left after a grace."""

@@ -17,6 +17,7 @@ import pytest
 
 from gym_core.bus import open_session
 from gym_core.client import ClinicClient
+from gym_core.supervisor import ProcessSpec, Supervisor
 
 from .procs import wait_for
 
@@ -112,6 +113,36 @@ def test_up_stops_on_sigterm_before_the_clinic_is_up(clinic_file):
     assert time.monotonic() - start < 10.0
     assert "error: stopped " in err and "is up" not in out
     assert _all_stopped(children)
+
+
+def test_a_second_up_of_a_running_clinic_is_refused_and_the_first_runs_on(clinic, clinic_file):
+    with _up(clinic_file) as up:
+        with open_session(clinic.bus, wait_s=60) as session:
+            client = ClinicClient(session, clinic.name)
+            expected = {"history/main", "scheduler/main", "station/td1"}
+            client.wait_until_alive(expected, 120)
+            second = _rehab_gym("up", str(clinic_file))
+            _out, second_err = second.communicate(timeout=30)
+            assert second.returncode == 2
+            assert "already up?" in second_err and "Address already in use" in second_err
+            assert expected <= client.alive()
+        _out, err = _sigterm(up)
+    assert up.returncode == 0 and "restart" not in err, err
+
+
+def test_a_child_that_keeps_crashing_is_given_up_and_reported_once(tmp_path):
+    # `rehab-gym no-such-command` exits with 2 at once, like a router whose port is taken.
+    supervisor = Supervisor([ProcessSpec("router", ["no-such-command"])], tmp_path)
+    notes: list[str] = []
+    with supervisor:  # starts the child
+        deadline = time.monotonic() + 120
+        while not supervisor.given_up and time.monotonic() < deadline:
+            notes += supervisor.check()
+            time.sleep(0.1)
+        notes += supervisor.check()
+    assert supervisor.given_up == ["router"]
+    assert [n for n in notes if "not restarted" in n] == ["router exited with 2; not restarted"]
+    assert sum("restart " in n for n in notes) == 5
 
 
 def test_demo_runs_a_session_and_reports_where_the_data_lives(tmp_path):
