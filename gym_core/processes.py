@@ -7,6 +7,7 @@ The scheduler and station processes follow the same pattern in their own package
 from __future__ import annotations
 
 import logging
+import os
 import signal
 import threading
 
@@ -14,6 +15,7 @@ from .bus import open_session
 from .config import ClinicConfig
 from .history import HistoryStore
 from .history_service import HistoryService
+from .supervisor import SUPERVISOR_PID_ENV
 
 __all__ = ["configure_logging", "run_history_service", "run_router", "stop_on_signals"]
 
@@ -29,7 +31,8 @@ def configure_logging(role: str) -> None:
 
 
 def stop_on_signals() -> threading.Event:
-    """An event set by SIGTERM or SIGINT (call from the main thread)."""
+    """An event set by SIGTERM or SIGINT, or once the supervising `up` is gone (call from the
+    main thread)."""
     stop = threading.Event()
 
     def _handler(signum: int, _frame: object) -> None:
@@ -38,7 +41,23 @@ def stop_on_signals() -> threading.Event:
 
     signal.signal(signal.SIGTERM, _handler)
     signal.signal(signal.SIGINT, _handler)
+    if supervisor := os.environ.get(SUPERVISOR_PID_ENV):
+        watch = threading.Thread(
+            target=_stop_when_orphaned, args=(int(supervisor), stop), daemon=True
+        )
+        watch.start()
     return stop
+
+
+def _stop_when_orphaned(supervisor_pid: int, stop: threading.Event) -> None:
+    # Each child of `up` has its own session group, so a SIGKILLed `up` cannot stop them: they
+    # stop themselves, instead of holding the clinic's ports as orphans (the kernel reparents
+    # an orphan, so its parent pid changes).
+    while not stop.wait(1.0):
+        if os.getppid() != supervisor_pid:
+            log = logging.getLogger(__name__)
+            log.warning("supervisor pid %d is gone: stopping", supervisor_pid)
+            stop.set()
 
 
 def run_router(clinic: ClinicConfig) -> None:

@@ -16,12 +16,14 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-__all__ = ["ProcessSpec", "Supervisor", "clinic_processes"]
+__all__ = ["SUPERVISOR_PID_ENV", "ProcessSpec", "Supervisor", "clinic_processes"]
 
 log = logging.getLogger(__name__)
 
 _GRACE_S = 5.0
 _MAX_RESTARTS = 5
+#: The supervisor's pid, in its children's environment: they stop when it is gone.
+SUPERVISOR_PID_ENV = "REHAB_GYM_SUPERVISOR_PID"
 
 
 @dataclass
@@ -69,7 +71,7 @@ class Supervisor:
                 stderr=subprocess.STDOUT,
                 stdin=subprocess.DEVNULL,
                 start_new_session=True,
-                env={**os.environ, "PYTHONUNBUFFERED": "1"},
+                env={**os.environ, "PYTHONUNBUFFERED": "1", SUPERVISOR_PID_ENV: str(os.getpid())},
             )
 
     def start(self) -> None:

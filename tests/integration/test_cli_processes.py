@@ -130,6 +130,20 @@ def test_a_second_up_of_a_running_clinic_is_refused_and_the_first_runs_on(clinic
     assert up.returncode == 0 and "restart" not in err, err
 
 
+def test_the_children_of_a_killed_up_stop_by_themselves(clinic, clinic_file):
+    with _up(clinic_file) as up:
+        with open_session(clinic.bus, wait_s=60) as session:
+            ClinicClient(session, clinic.name).wait_until_alive(
+                {"history/main", "scheduler/main", "station/td1"}, 120
+            )
+        children = _children_of(up, 4)
+        up.kill()  # SIGKILL: `up` cannot stop anything itself
+        up.communicate(timeout=30)
+        wait_for(lambda: _all_stopped(children), 30, "the orphaned children to stop")
+    for name in ("router", "history", "scheduler", "station-td1"):
+        assert "is gone: stopping" in (clinic.data_dir / "logs" / f"{name}.log").read_text()
+
+
 def test_a_child_that_keeps_crashing_is_given_up_and_reported_once(tmp_path):
     # `rehab-gym no-such-command` exits with 2 at once, like a router whose port is taken.
     supervisor = Supervisor([ProcessSpec("router", ["no-such-command"])], tmp_path)
