@@ -17,6 +17,7 @@ import pytest
 
 from gym_core.bus import open_session
 from gym_core.client import ClinicClient
+from gym_core.config import ClinicConfig
 from gym_core.supervisor import ProcessSpec, Supervisor
 
 from .procs import wait_for
@@ -67,22 +68,32 @@ def _children_of(up: subprocess.Popen[str], count: int) -> list[psutil.Process]:
     return wait_for(started, 30, f"`up` to start {count} processes")  # type: ignore[return-value]
 
 
+#: Every process of the one-station test clinic.
+_EVERY_PROCESS = {"history/main", "scheduler/main", "station/td1"}
+
+
+@contextmanager
+def _client_once_up(clinic: ClinicConfig) -> Iterator[ClinicClient]:
+    """A client of the clinic, once every one of its processes is alive."""
+    with open_session(clinic.bus, wait_s=60) as session:
+        client = ClinicClient(session, clinic.name)
+        client.wait_until_alive(_EVERY_PROCESS, 120)
+        yield client
+
+
 def _all_stopped(children: list[psutil.Process]) -> bool:
     return all(not psutil.pid_exists(c.pid) or c.status() == psutil.STATUS_ZOMBIE for c in children)
 
 
 def test_up_starts_every_process_restarts_a_crashed_station_and_stops_cleanly(clinic, clinic_file):
     with _up(clinic_file) as up:
-        with open_session(clinic.bus, wait_s=60) as session:
-            client = ClinicClient(session, clinic.name)
-            expected = {"history/main", "scheduler/main", "station/td1"}
-            client.wait_until_alive(expected, 120)
+        with _client_once_up(clinic) as client:
             children = psutil.Process(up.pid).children()
             assert len(children) == 4  # router, history, scheduler, station
             station = next(c for c in children if _role(c) == "station")
             station.send_signal(signal.SIGKILL)
             wait_for(lambda: "station/td1" not in client.alive(), 10, "the station to vanish")
-            client.wait_until_alive(expected, 120)
+            client.wait_until_alive(_EVERY_PROCESS, 120)
         out, err = _sigterm(up)
     assert up.returncode == 0, err
     assert "clinic stopped" in out and "restart 1" in err
@@ -95,10 +106,8 @@ def test_up_restarts_a_station_that_crashes_before_the_clinic_is_up(clinic, clin
     with _up(clinic_file) as up:
         children = _children_of(up, 4)
         next(c for c in children if _role(c) == "station").send_signal(signal.SIGKILL)
-        with open_session(clinic.bus, wait_s=60) as session:
-            ClinicClient(session, clinic.name).wait_until_alive(
-                {"history/main", "scheduler/main", "station/td1"}, 120
-            )
+        with _client_once_up(clinic):
+            pass  # every process is alive
         out, err = _sigterm(up)
     assert up.returncode == 0, err
     assert "is up" in out and "restart 1" in err
@@ -117,25 +126,20 @@ def test_up_stops_on_sigterm_before_the_clinic_is_up(clinic_file):
 
 def test_a_second_up_of_a_running_clinic_is_refused_and_the_first_runs_on(clinic, clinic_file):
     with _up(clinic_file) as up:
-        with open_session(clinic.bus, wait_s=60) as session:
-            client = ClinicClient(session, clinic.name)
-            expected = {"history/main", "scheduler/main", "station/td1"}
-            client.wait_until_alive(expected, 120)
+        with _client_once_up(clinic) as client:
             second = _rehab_gym("up", str(clinic_file))
             _out, second_err = second.communicate(timeout=30)
             assert second.returncode == 2
             assert "already up?" in second_err and "Address already in use" in second_err
-            assert expected <= client.alive()
+            assert client.alive() >= _EVERY_PROCESS
         _out, err = _sigterm(up)
     assert up.returncode == 0 and "restart" not in err, err
 
 
 def test_the_children_of_a_killed_up_stop_by_themselves(clinic, clinic_file):
     with _up(clinic_file) as up:
-        with open_session(clinic.bus, wait_s=60) as session:
-            ClinicClient(session, clinic.name).wait_until_alive(
-                {"history/main", "scheduler/main", "station/td1"}, 120
-            )
+        with _client_once_up(clinic):
+            pass  # every process is alive
         children = _children_of(up, 4)
         up.kill()  # SIGKILL: `up` cannot stop anything itself
         up.communicate(timeout=30)
