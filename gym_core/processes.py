@@ -17,7 +17,13 @@ from .history import HistoryStore
 from .history_service import HistoryService
 from .supervisor import SUPERVISOR_PID_ENV
 
-__all__ = ["configure_logging", "run_history_service", "run_router", "stop_on_signals"]
+__all__ = [
+    "configure_logging",
+    "run_history_service",
+    "run_router",
+    "stop_on_signals",
+    "wait_until_stopped",
+]
 
 _ROUTER_WAIT_S = 30.0
 
@@ -60,12 +66,22 @@ def _stop_when_orphaned(supervisor_pid: int, stop: threading.Event) -> None:
             stop.set()
 
 
+def wait_until_stopped(stop: threading.Event) -> None:
+    """Block the main thread until `stop` is set, waking every second.
+
+    A signal that lands on one of Zenoh's threads is handled only when the main thread next
+    runs Python code; an untimed wait could postpone SIGTERM indefinitely.
+    """
+    while not stop.wait(1.0):
+        pass
+
+
 def run_router(clinic: ClinicConfig) -> None:
     """Be the clinic's Zenoh router until signalled."""
     stop = stop_on_signals()
     with open_session(clinic.bus, mode="router"):
         logging.getLogger(__name__).info("router listening on %s", list(clinic.bus.router_listen))
-        stop.wait()
+        wait_until_stopped(stop)
 
 
 def run_history_service(clinic: ClinicConfig) -> None:

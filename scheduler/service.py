@@ -17,7 +17,7 @@ import zenoh
 from gym_core.bus import open_session
 from gym_core.config import ClinicConfig
 from gym_core.errors import GymError, ProtocolError, TransportError
-from gym_core.processes import stop_on_signals
+from gym_core.processes import stop_on_signals, wait_until_stopped
 from protocols import (
     ClinicKeys,
     ClinicSessionPlan,
@@ -176,5 +176,5 @@ def run_scheduler(clinic: ClinicConfig) -> None:
     with open_session(clinic.bus, wait_s=30.0, stop=stop) as session:
         service = SchedulerService(clinic, session)
         log.info("scheduler ready for clinic %s", clinic.name)
-        stop.wait()
+        wait_until_stopped(stop)
         service.stop()
