@@ -74,6 +74,10 @@ def test_three_patients_three_stations_and_a_scheduler_crash(tmp_path):
 
     def crash_and_restart() -> None:
         wait_for(lambda: len(results) >= 6, 240, "six finished trials")
+        # Killed between two trials, the scheduler would leave nothing to abort.
+        wait_for(
+            lambda: any(_running_on(client, sid) for sid, _ in STATIONS), 120, "a running trial"
+        )
         procs.kill("scheduler")
         # Longer than the stations' scheduler_timeout_s (1 s): running trials go to the safe
         # state and are filed as aborted; the new scheduler must retry them.
