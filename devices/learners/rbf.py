@@ -224,12 +224,22 @@ def adaptive_update(
     Euler step (`gamma_dt` = gamma dt with Gamma^-1 = gamma I). `ff` must be A g before the update.
     """
     if g.ndim == 1:
-        coeff = ff * (decay / np.dot(g, g)) + sliding * gamma_dt
+        gg = float(np.dot(g, g))
+        coeff = ff * (decay / gg if gg > 0.0 else 0.0) + sliding * gamma_dt
         amplitudes -= np.multiply.outer(coeff, g)
         return
-    gg = np.sum(g * g, axis=-1, keepdims=True)
-    coeff = np.asarray(decay)[..., None] * ff / gg + np.asarray(gamma_dt)[..., None] * sliding
+    coeff = (
+        np.asarray(decay)[..., None] * _per_gg(ff, g) + np.asarray(gamma_dt)[..., None] * sliding
+    )
     amplitudes -= coeff[..., :, None] * g[..., None, :]
+
+
+def _per_gg(force: np.ndarray, g: np.ndarray) -> np.ndarray:
+    """force / (g^T g), 0 where g has underflowed to 0 (far outside a grid: no force there)."""
+    gg = np.sum(g * g, axis=-1, keepdims=True)
+    return np.divide(
+        force, gg, out=np.zeros(np.broadcast_shapes(force.shape, gg.shape)), where=gg > 0.0
+    )
 
 
 def min_norm_correction(old: np.ndarray, new: np.ndarray, g: np.ndarray) -> np.ndarray:
@@ -238,6 +248,5 @@ def min_norm_correction(old: np.ndarray, new: np.ndarray, g: np.ndarray) -> np.n
     F_corr = Y a_old - Y a_new (eq. 7); a_corr = Y^T (Y Y^T)^-1 F_corr is the minimum-norm
     amplitude change that makes Y (a_new + a_corr) = Y a_old, so the force is continuous.
     """
-    gg = np.sum(g * g, axis=-1, keepdims=True)
     f_corr = feedforward(old, g) - feedforward(new, g)
-    return (f_corr / gg)[..., :, None] * g[..., None, :]
+    return _per_gg(f_corr, g)[..., :, None] * g[..., None, :]

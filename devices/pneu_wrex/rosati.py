@@ -25,18 +25,21 @@ from devices.learners.rbf import (
     min_norm_correction,
 )
 
-__all__ = ["run_rosati_experiment", "simulate_back_and_forth"]
+__all__ = ["period_two_ratio", "run_rosati_experiment", "simulate_back_and_forth"]
 
 _DT = 0.001
 _MASS_KG, _GRAVITY = 1.0, 9.81
 _KP, _KD = 10.0, 35.0
 _LAMBDA = 20.0  # unstated in seed 001; see `_parameters`
+_LOW_LAMBDA = 1.25  # the alternative the report weighs against it (rosati_low_lambda_*)
 _REPS = 15
 _GAMMAS = np.linspace(20.0, 100.0, 9)
 _ALPHAS = np.array([0.75, 0.875, 1.0])
 _SPACING_M = 0.25 / 6.0
+_GRID_DEPTH_M = 3 * _SPACING_M  # the 7 x 7 grid reaches three rows below the path (y = 0)
 _TIME_OVERLAP = 0.1
 _MATCHED_GP = 150.0
+_TIME_GRID = TimeGrid(period_s=5.0, count=49, sigma_s=5.0 / 48, overlap=_TIME_OVERLAP)
 CONTROLLERS = ("single_a", "multiple_a", "time_based")
 
 
@@ -53,15 +56,17 @@ def _desired() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return np.concatenate([p1, p2]), np.concatenate([v1, v2]), seg
 
 
-def simulate_back_and_forth(controller: str, tau_s: float | None) -> dict:
+def simulate_back_and_forth(
+    controller: str, tau_s: float | None, *, lambda_per_s: float = _LAMBDA
+) -> dict:
     """Run the sweep for one controller; per (gamma, alpha): G_P, s_x, m_y, the last force."""
     xd, vd, seg = _desired()
     n_cycle = len(xd)
     gam, alp = (a.ravel() for a in np.meshgrid(_GAMMAS, _ALPHAS, indexing="ij"))
     batch = len(gam)
     axis = np.arange(7) * _SPACING_M
-    grid = SpatialGrid((axis, axis - 3 * _SPACING_M), _SPACING_M)
-    tgrid = TimeGrid(period_s=5.0, count=49, sigma_s=5.0 / 48, overlap=_TIME_OVERLAP)
+    grid = SpatialGrid((axis, axis - _GRID_DEPTH_M), _SPACING_M)
+    tgrid = _TIME_GRID
     sigma = alp * (tgrid.spacing_s if controller == "time_based" else _SPACING_M)
     n_models = 2 if controller == "multiple_a" else 1
     amps = np.zeros((batch, n_models, 2, 49))
@@ -85,14 +90,15 @@ def simulate_back_and_forth(controller: str, tau_s: float | None) -> dict:
         err, err_rate = pos - target, vel - rate
         ff = feedforward(a, g)
         force = ff - _KP * err - _KD * err_rate
-        adaptive_update(a, g, ff, err_rate + _LAMBDA * err, decay=decay, gamma_dt=gam * _DT)
+        sliding = err_rate + lambda_per_s * err
+        adaptive_update(a, g, ff, sliding, decay=decay, gamma_dt=gam * _DT)
         acc = force / _MASS_KG
         acc[:, 1] -= _GRAVITY
         pos += vel * _DT + 0.5 * acc * _DT * _DT
         vel += acc * _DT
         my_rep[i // n_cycle] += pos[:, 1]
         if i >= (_REPS - 1) * n_cycle:
-            s2 += (err_rate[:, 0] + _LAMBDA * err[:, 0]) ** 2
+            s2 += sliding[:, 0] ** 2
             trace.append(ff[-1].copy())
     gg = _mean_gg(controller, grid, tgrid, sigma, xd)
     inv_tau = 0.0 if tau_s is None else 1.0 / tau_s
@@ -114,6 +120,30 @@ def _mean_gg(controller, grid, tgrid, sigma, xd) -> np.ndarray:
     return (g * g).sum(axis=-1).mean(axis=-1)
 
 
+def period_two_ratio(gamma: np.ndarray, alpha: np.ndarray, lambda_per_s: float) -> np.ndarray:
+    """Predicted m_y(k+1) / m_y(k) of the time-based controller's vertical error, tau = infinity.
+
+    A constant load error is learnt one amplitude at a time as the time window passes: over a
+    cycle each amplitude a_i moves by -gamma s integral(g_i dt) = -gamma s sqrt(2 pi) sigma, and
+    at time t the force A g(t) has received about half of its own cycle's change (the
+    amplitudes ahead of t not yet, those behind fully). With the mass quasi-static under
+    K_P (a constant offset has y' = 0, so s = Lambda y), the offset left after cycle k, e_k, and
+    the mean error of cycle k+1, y = (e_k - (kappa / 2) Lambda y) / K_P, give
+    e_{k+1} = e_k (1 - q) / (1 + q), with kappa = gamma sum_i sqrt(2 pi) sigma g_i(t)
+    = 2 pi gamma sigma^2 / spacing and q = kappa Lambda / (2 K_P). q = 1 is dead-beat; q >> 1
+    alternates in sign and decays slowly (the period-two mode of rosati_max_vertical_error_cm).
+    """
+    q = _learning_gain(gamma, alpha, lambda_per_s)
+    return (1.0 - q) / (1.0 + q)
+
+
+def _learning_gain(gamma, alpha, lambda_per_s: float) -> np.ndarray:
+    """q of `period_two_ratio`: kappa Lambda / (2 K_P), kappa = 2 pi gamma sigma^2 / spacing."""
+    spacing = _TIME_GRID.spacing_s
+    sigma = np.asarray(alpha) * spacing
+    return np.pi * np.asarray(gamma) * sigma**2 / spacing * lambda_per_s / _KP
+
+
 def _at_matched_gp(result: dict) -> float:
     slope, intercept = np.polyfit(np.log(result["gp"]), np.log(result["sx"]), 1)
     return float(np.exp(intercept + slope * np.log(_MATCHED_GP)))
@@ -125,17 +155,27 @@ def run_rosati_experiment(out_dir: Path, *, seed: int = 0, progress=None) -> dic
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    runs = {}
-    for k, (name, tau) in enumerate((c, t) for t in (None, 2.0) for c in CONTROLLERS):
-        runs[(name, tau)] = simulate_back_and_forth(name, tau)
+    plan = [(c, t, _LAMBDA) for t in (None, 2.0) for c in CONTROLLERS]
+    plan += [(c, None, _LOW_LAMBDA) for c in CONTROLLERS]
+    runs, low = {}, {}
+    for k, (name, tau, lam) in enumerate(plan):
+        into = runs if lam == _LAMBDA else low
+        into[(name, tau)] = simulate_back_and_forth(name, tau, lambda_per_s=lam)
         if progress:
-            progress(f"rosati: {name}, tau = {tau}", (k + 1) / 6)
+            progress(f"rosati: {name}, tau = {tau}, Lambda = {lam}", (k + 1) / len(plan))
     matched = {c: _at_matched_gp(runs[(c, None)]) for c in CONTROLLERS}
     matched_f = {c: _at_matched_gp(runs[(c, 2.0)]) for c in CONTROLLERS}
     vertical = {c: float(np.abs(runs[(c, None)]["my_m"]).max()) * 100 for c in CONTROLLERS}
+    low_vertical = {c: np.abs(low[(c, None)]["my_m"]) * 100 for c in CONTROLLERS}
     worst = runs[("time_based", None)]
     k = int(np.argmax(np.abs(worst["my_m"])))
     alternation = (worst["my_per_rep_m"][-4:, k] * 100).round(3).tolist()
+    predicted = period_two_ratio(worst["gamma"], worst["alpha"], _LAMBDA)
+    q, low_q = (
+        _learning_gain(worst["gamma"], worst["alpha"], lam) for lam in (_LAMBDA, _LOW_LAMBDA)
+    )
+    low_ratio = np.abs(period_two_ratio(worst["gamma"], worst["alpha"], _LOW_LAMBDA)).max()
+    measured_ratio = float(worst["my_per_rep_m"][-1, k] / worst["my_per_rep_m"][-2, k])
     plots.plot_rosati(out_dir, runs, CONTROLLERS)
     metrics = {
         "rosati_sx_at_matched_gp": {
@@ -154,17 +194,43 @@ def run_rosati_experiment(out_dir: Path, *, seed: int = 0, progress=None) -> dic
             "note": "max over the (gamma, alpha) sweep of |m_y| (mean y of the mass in the 15th "
             "repetition, as in Fig. 5), tau = infinity, per controller. The spatial (single-a, "
             "multiple-a) controllers learn gravity to < 0.02 cm. The time-based one does not: "
-            "it is a repetitive (learning-by-cycle) law, each amplitude acting for ~0.1 s of a "
-            "5 s cycle, so a force error is corrected one cycle later; with K_P / K_D = 0.29 s^-1 "
-            "the mass's vertical mode is slower than the cycle and the learning has a "
-            "period-two mode (m_y alternates in sign from one repetition to the next, decaying a "
-            f"few % per repetition; last four repetitions at the worst setting, gamma = "
-            f"{worst['gamma'][k]:.0f} N/m, alpha = {worst['alpha'][k]}: {alternation} cm). "
-            "Lambda <= 1 s^-1 damps that mode (< 0.06 cm) but then the falling mass leaves the "
-            "spatial grid in the first repetition and the spatial controllers fail; a "
-            "cyclically uniform time grid (no duplicated centre at t = 0 = T) does not help. "
-            "Seed 001 does not state Lambda, the initial state or the grid extents, any of which "
-            "could explain its < 0.02 cm for the time-based controller.",
+            "with Lambda = 20 s^-1 its learning over-corrects a constant load error every "
+            "cycle, so m_y alternates in sign from one repetition to the next and decays only a "
+            "few % per repetition (rosati_time_based_period_two_ratio); last four repetitions "
+            f"at the worst setting, gamma = {worst['gamma'][k]:.0f} N/m, alpha = "
+            f"{worst['alpha'][k]}: {alternation} cm. A small Lambda damps it but lets the "
+            "falling mass leave the spatial grid (rosati_low_lambda_max_vertical_error_cm). "
+            "Seed 001 does not state Lambda, the initial state or the grid extents.",
+        },
+        "rosati_time_based_period_two_ratio": {
+            "value": {"measured": measured_ratio, "predicted": float(predicted[k]),
+                      "predicted_range_over_sweep": [float(predicted.min()),
+                                                     float(predicted.max())]},
+            "paper": "not in the paper",
+            "note": "m_y(15) / m_y(14) of the time-based controller at the worst setting, "
+            "against (1 - q) / (1 + q), q = pi gamma alpha^2 spacing Lambda / K_P "
+            "(`period_two_ratio`: a constant error is learnt as the time window passes, and at "
+            "any instant the force has taken half of its cycle's correction). q = 1 is "
+            f"dead-beat; at Lambda = {_LAMBDA:g} s^-1, q is {q.min():.1f}-{q.max():.1f} over the "
+            "sweep",
+        },
+        "rosati_low_lambda_max_vertical_error_cm": {
+            "value": {c: float(v.max()) for c, v in low_vertical.items()},
+            "settings_under_paper_bound": {c: int((v < 0.02).sum())
+                                           for c, v in low_vertical.items()},
+            "settings_that_left_the_grid": {c: int((v > _GRID_DEPTH_M * 100).sum())
+                                            for c, v in low_vertical.items()},
+            "settings": len(worst["gamma"]), "lambda_per_s": _LOW_LAMBDA, "paper": 0.02,
+            "note": f"the same sweep, tau = infinity, with Lambda = {_LOW_LAMBDA:g} s^-1 (q "
+            f"{low_q.min():.2f}-{low_q.max():.1f}: |m_y| shrinks by a factor of {low_ratio:.2f} "
+            "or less per repetition). The time-based "
+            "controller then meets the paper's bound, but with the weak gammas the spatial "
+            "controllers' integral action is too slow to catch the falling mass within the "
+            f"7 x 7 grid's {_GRID_DEPTH_M * 100:g} cm below the path: where the mass leaves it, "
+            "g underflows and it sags to m g / K_P (settings_that_left_the_grid); where it "
+            "stays, multiple-a, whose two models each learn for half the cycle, is still "
+            "above the bound after 15 repetitions. No single Lambda meets the bound for all "
+            "three controllers with this grid and a start from rest with zero amplitudes",
         },
         "rosati_max_vertical_error_tau_2s_cm": {
             "value": max(float(np.abs(runs[(c, 2.0)]["my_m"]).max()) for c in CONTROLLERS) * 100,
@@ -188,7 +254,7 @@ def _parameters() -> dict:
                          "learns the gravity load fast enough that the mass never leaves the 25 cm "
                          "grid (with 1-5 s^-1 weak gammas let it fall out of the grid, where g "
                          "underflows to 0); it leaves the time-based law's period-two mode "
-                         "under-damped (rosati_max_vertical_error_cm note)"},
+                         "under-damped (rosati_time_based_period_two_ratio)"},
         "cartesian_grid": {"value": "7 x 7, x 0..0.25 m, y -0.125..0.125 m, spacing 4.17 cm",
                            "reason": "unstated; spans the path, which runs along the middle row"},
         "time_grid": {"value": f"49 points on [0, 5] s, overlap alpha = {_TIME_OVERLAP}",

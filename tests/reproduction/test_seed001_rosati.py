@@ -40,10 +40,26 @@ def test_spatial_controllers_learn_gravity(report, controller):
 
 @pytest.mark.xfail(
     strict=True,
-    reason="time-based learning has a slowly decaying period-two mode (m_y alternates in sign "
-    "between repetitions, ~1 cm after 15) with Lambda = 20 s^-1; a Lambda small enough to damp "
-    "it lets the mass fall out of the spatial grid (see the report note)",
+    reason="with Lambda = 20 s^-1 time-based learning over-corrects a constant load every "
+    "cycle (m_y alternates in sign between repetitions, ~1 cm after 15); a Lambda small enough "
+    "to damp it lets the mass fall out of the spatial grid (the two tests below)",
 )
 def test_time_based_controller_learns_gravity(report):
     vertical = report[1]["metrics"]["rosati_max_vertical_error_cm"]["value"]
     assert vertical["time_based"] < _PAPER_VERTICAL_CM
+
+
+def test_time_based_vertical_error_alternates_at_the_predicted_ratio(report):
+    # the analysis behind the xfail above: (1 - q) / (1 + q) of `period_two_ratio`; 3 % covers
+    # the quasi-static approximation (the mass's own 3.5 s vertical mode is ignored)
+    ratio = report[1]["metrics"]["rosati_time_based_period_two_ratio"]["value"]
+    assert ratio["measured"] < -0.9
+    assert ratio["measured"] == pytest.approx(ratio["predicted"], rel=0.03)
+
+
+def test_a_small_lambda_damps_the_time_based_mode_but_loses_the_spatial_grid(report):
+    low = report[1]["metrics"]["rosati_low_lambda_max_vertical_error_cm"]
+    assert low["value"]["time_based"] < _PAPER_VERTICAL_CM
+    assert low["settings_under_paper_bound"]["time_based"] == low["settings"]
+    for controller in ("single_a", "multiple_a"):
+        assert low["settings_that_left_the_grid"][controller] > 0

@@ -101,6 +101,22 @@ def test_switching_correction_of_eq_7_8_makes_the_force_continuous():
     np.testing.assert_allclose(corr / g, np.repeat((corr / g)[:, :1], 49, axis=1))
 
 
+def test_far_outside_the_grid_nothing_is_learnt_and_nothing_becomes_nan():
+    # a mass that fell far below the grid: every Gaussian underflows to 0, so Y Y^T = 0 and
+    # the forgetting term and the eq. 8 correction would be 0 / 0
+    grid = SpatialGrid.even((0.0, 0.0), (7, 7), 0.04, 0.03)
+    g = grid.values(np.array([[0.1, -5.0], [0.1, 0.1]]))  # batch: outside, inside
+    assert not g[0].any() and g[1].any()
+    a = np.ones((2, 2, 49))
+    adaptive_update(a, g, feedforward(a, g), np.ones((2, 2)), decay=0.01, gamma_dt=0.1)
+    np.testing.assert_array_equal(a[0], 1.0)
+    assert np.isfinite(a).all() and (a[1] != 1.0).any()
+    single = np.ones((2, 49))
+    adaptive_update(single, g[0], feedforward(single, g[0]), np.ones(2), decay=0.01, gamma_dt=0.1)
+    np.testing.assert_array_equal(single, 1.0)
+    np.testing.assert_array_equal(min_norm_correction(single, 2 * single, g[0]), 0.0)
+
+
 def test_cyclic_overlap_of_eq_10():
     grid = TimeGrid(period_s=5.0, count=49, sigma_s=0.1, overlap=0.1)
     plain = TimeGrid(period_s=5.0, count=49, sigma_s=0.1, overlap=0.0)
