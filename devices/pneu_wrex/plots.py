@@ -10,7 +10,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-__all__ = ["plot_pneu_wrex", "plot_rosati"]
+__all__ = ["plot_period_two", "plot_pneu_wrex", "plot_rosati"]
 
 
 def plot_pneu_wrex(out_dir: Path, fm, assist_f, assist_n, err_f, err_n, relaxed, spatial) -> None:
@@ -91,4 +91,24 @@ def plot_rosati(out_dir: Path, runs: dict, controllers: tuple[str, ...]) -> None
     ax.set_ylabel("adaptive force x (N)")
     ax.legend()
     fig.savefig(Path(out_dir) / "fig1_4_adaptive_force.png", dpi=100)
+    plt.close(fig)
+
+
+def plot_period_two(
+    out_dir: Path, per_rep_cm: np.ndarray, ratio: float, low_per_rep_cm: np.ndarray, labels
+) -> None:
+    """|m_y| per repetition of the time-based controller against the predicted decay."""
+    reps = np.arange(1, len(per_rep_cm) + 1)
+    fig, ax = plt.subplots(figsize=(6, 4))
+    ax.semilogy(reps, np.abs(per_rep_cm), "x-", color="C2", label=labels[0])
+    predicted = abs(per_rep_cm[-1]) * abs(ratio) ** (reps - reps[-1])
+    ax.semilogy(reps, predicted, "k--", lw=1, label=f"predicted |ratio| = {abs(ratio):.3f}")
+    ax.semilogy(reps, np.abs(low_per_rep_cm), "+-", color="C4", label=labels[1])
+    ax.axhline(0.02, color="0.5", ls=":", label="paper: 0.02 cm")
+    ax.set_xlabel("repetition")
+    ax.set_ylabel("|m_y| (cm), tau = inf")
+    ax.set_title("time-based controller: the period-two mode")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(Path(out_dir) / "time_based_period_two.png", dpi=100)
     plt.close(fig)

@@ -177,6 +177,19 @@ def run_rosati_experiment(out_dir: Path, *, seed: int = 0, progress=None) -> dic
     low_ratio = np.abs(period_two_ratio(worst["gamma"], worst["alpha"], _LOW_LAMBDA)).max()
     measured_ratio = float(worst["my_per_rep_m"][-1, k] / worst["my_per_rep_m"][-2, k])
     plots.plot_rosati(out_dir, runs, CONTROLLERS)
+    low_worst = low[("time_based", None)]
+    low_k = int(np.argmax(np.abs(low_worst["my_m"])))
+    plots.plot_period_two(
+        out_dir,
+        worst["my_per_rep_m"][:, k] * 100,
+        float(predicted[k]),
+        low_worst["my_per_rep_m"][:, low_k] * 100,
+        (
+            f"Lambda {_LAMBDA:g}, gamma {worst['gamma'][k]:.0f}, alpha {worst['alpha'][k]:g}",
+            f"Lambda {_LOW_LAMBDA:g}, gamma {low_worst['gamma'][low_k]:.0f}, "
+            f"alpha {low_worst['alpha'][low_k]:g}",
+        ),
+    )
     metrics = {
         "rosati_sx_at_matched_gp": {
             "value": matched, "paper": "time_based < multiple_a < single_a",
