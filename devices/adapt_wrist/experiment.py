@@ -30,7 +30,12 @@ from devices.adapt_wrist.identification import LearnedModels, learn_current_mode
 from devices.adapt_wrist.karnopp import TaskModel, karnopp_features
 from devices.adapt_wrist.patient import CALIBRATION, PatientParams
 from devices.adapt_wrist.sim import AdaptWristSim
-from devices.adapt_wrist.task_models import TRAINING, train_task_models, truth_heldout_rms_nm
+from devices.adapt_wrist.task_models import (
+    TRAINING,
+    init_d_sweep,
+    train_task_models,
+    truth_heldout_rms_nm,
+)
 from gym_core.errors import SafetyError
 from scheduler.adaptive import allocate_trials, update_difficulty
 from scheduler.task_bank import DEFAULT_TASK_BANK, TaskSpec
@@ -41,6 +46,9 @@ __all__ = ["PROTOCOL_TASKS", "run_adapt_experiment"]
 PROTOCOL_TASKS = ("jar", "doorknob", "doorbell")
 _DIFF_LEVELS = (0.5, 1.0, 2.0)
 _SLICES = {"doorknob": (-1.5, 0.05), "jar": (0.2, 0.01)}  # Fig. 6c and 7c
+_PAPER_FIELDS = {"doorknob": 15, "jar": 18}  # Fig. 6b and 7b
+#: init_D of the sweep, as multiples of the shipped value: x0.5 to x8 in steps of sqrt(2).
+_INIT_D_FACTORS = tuple(float(2.0 ** (k / 2)) for k in range(-2, 7))
 #: Eq. 15 per task: (P_ref, alpha); α > 0 for the rotary tasks, α < 0 for the doorbell.
 _EQ15 = {"doorknob": (1.2, 0.5), "jar": (0.55, 1.0), "doorbell": (12.0, -0.03)}
 _DIFFICULTY_BOUNDS = (0.1, 4.0)
@@ -276,13 +284,35 @@ def _metric(value, paper, note: str) -> dict:
     return {"value": value, "paper": paper, "note": note}
 
 
-def _model_metrics(models: LearnedModels, trained: dict) -> dict:
+def _sweep_metric(sweep: dict, paper: int) -> dict:
+    fields, errors = np.array(sweep["fields"]), np.array(sweep["heldout_rms_nm"])
+    reach = np.flatnonzero(fields >= paper)
+    at_paper = (
+        f"the paper's {paper} fields are first reached at init_D = "
+        f"{sweep['init_d_per_rad2'][reach[0]]:.0f} rad⁻² ({fields[reach[0]]} fields, held-out "
+        f"{errors[reach[0]]:.4f} N·m)"
+        if reach.size
+        else f"the paper's {paper} fields are not reached in the sweep"
+    )
+    return _metric(
+        sweep,
+        paper,
+        f"init_D (unstated in seed 000) scaled x{_INIT_D_FACTORS[0]:g}-x{_INIT_D_FACTORS[-1]:g} "
+        f"around the shipped value, same recording and shuffles: {fields.min()}-{fields.max()} "
+        f"fields, held-out RMS {errors.min():.4f}-{errors.max():.4f} N·m; {at_paper}. The "
+        "count follows init_D; the accuracy hardly does (init_d_sweep.png)",
+    )
+
+
+def _model_metrics(models: LearnedModels, trained: dict, sweeps: dict[str, dict]) -> dict:
     out = {}
-    for task, paper in (("doorknob", 15), ("jar", 18), ("faucet", None)):
+    for task, paper in (*_PAPER_FIELDS.items(), ("faucet", None)):
         model, rec, _ = trained[task]
         out[f"{task}_receptive_fields"] = _metric(
             model.fields.n_fields, paper, "RFWR fields after training (Fig. 6b / 7b)"
         )
+        if task in sweeps:
+            out[f"{task}_receptive_fields_vs_init_d"] = _sweep_metric(sweeps[task], paper)
         out[f"{task}_heldout_rms_nm"] = _metric(
             models.heldout_rms_nm[task], None, "held-out cycles; the paper says 'fits very well'"
         )
@@ -373,6 +403,9 @@ def run_adapt_experiment(
         plots.plot_velocity_slice(
             out_dir / f"{task}_velocity_slice.png", task, model, rec, angle, half
         )
+    sweeps = {task: init_d_sweep(task, _INIT_D_FACTORS, seed) for task in _PAPER_FIELDS}
+    shipped = {task: TRAINING[task].init_d_per_rad2 for task in _PAPER_FIELDS}
+    plots.plot_init_d_sweep(out_dir / "init_d_sweep.png", sweeps, _PAPER_FIELDS, shipped)
     report_progress("rendering", 0.1)
     driver = _fast_driver(models)
     render = _rendering(driver, out_dir, seed)
@@ -382,7 +415,7 @@ def run_adapt_experiment(
     )
     plots.plot_protocol(out_dir / "protocol_schedule.png", run.trials, PROTOCOL_TASKS)
     metrics = {
-        **_model_metrics(models, trained),
+        **_model_metrics(models, trained, sweeps),
         **_rendering_metrics(render),
         **_protocol_metrics(result, run, driver.device.control_period_s),
     }

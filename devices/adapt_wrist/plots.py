@@ -2,6 +2,8 @@
 
 * `plot_task_model`: Fig. 6b / 7b: training torque against angle, the model's turning and
   releasing torque, and the receptive fields' weights (eq. 2) underneath;
+* `plot_init_d_sweep`: the field count of Fig. 6b / 7b and the held-out error against RFWR's
+  initial distance metric init_D, which seed 000 does not give;
 * `plot_velocity_slice`: Fig. 6c / 7c: torque against velocity near one angle, data and model
   (the modified Karnopp shape of Fig. 4);
 * `plot_rendering`: Fig. 8 / 9: the rendered trajectory (torque against angle) over the model
@@ -20,7 +22,13 @@ from matplotlib.figure import Figure
 from devices.adapt_wrist.karnopp import TaskModel
 from devices.adapt_wrist.real_tools import Recording
 
-__all__ = ["plot_protocol", "plot_rendering", "plot_task_model", "plot_velocity_slice"]
+__all__ = [
+    "plot_init_d_sweep",
+    "plot_protocol",
+    "plot_rendering",
+    "plot_task_model",
+    "plot_velocity_slice",
+]
 
 _SPEED_RAD_S = 0.5  # the velocity at which the turning / releasing model curves are drawn
 
@@ -52,6 +60,27 @@ def plot_task_model(path: Path, task: str, model: TaskModel, rec: Recording) -> 
     bottom.plot(angles, weights, lw=1)
     bottom.set_xlabel("angle (rad)")
     bottom.set_ylabel("w_k (eq. 2)")
+    _save(fig, path)
+
+
+def plot_init_d_sweep(path: Path, sweeps: dict[str, dict], paper: dict[str, int], shipped) -> None:
+    """Per task: fields (left axis) and held-out RMS (right) against init_D, log scale."""
+    fig, axes = _figure(1, len(sweeps), (5 * len(sweeps), 3.8), squeeze=False)
+    for ax, (task, sweep) in zip(axes[0], sweeps.items(), strict=True):
+        d = sweep["init_d_per_rad2"]
+        ax.semilogx(d, sweep["fields"], "o-", color="C0", label="receptive fields")
+        ax.axhline(paper[task], color="C0", ls="--", lw=1, label=f"paper: {paper[task]}")
+        ax.axvline(shipped[task], color="0.5", ls=":", lw=1, label="shipped init_D")
+        ax.set_xlabel("init_D (rad⁻²)")
+        ax.set_ylabel("receptive fields", color="C0")
+        ax.set_title(task)
+        err = ax.twinx()
+        rms = np.asarray(sweep["heldout_rms_nm"]) * 1e3
+        err.semilogx(d, rms, "s-", color="C3", ms=4, label="held-out RMS")
+        err.set_ylabel("held-out RMS (mN·m)", color="C3")
+        err.set_ylim(0.0, 1.3 * rms.max())
+        handles = ax.get_legend_handles_labels()[0] + err.get_legend_handles_labels()[0]
+        ax.legend(handles=handles, loc="upper left", fontsize=8)
     _save(fig, path)
 
 

@@ -22,6 +22,7 @@ __all__ = [
     "TaskTraining",
     "fit_task_model",
     "heldout_rms_nm",
+    "init_d_sweep",
     "train_task_models",
     "truth_heldout_rms_nm",
 ]
@@ -141,12 +142,40 @@ def truth_heldout_rms_nm(task: str, rec: Recording) -> float:
     return float(np.sqrt(np.mean((truth - rec.torque_nm[index]) ** 2)))
 
 
+def _recorded(task: str, seed: int) -> tuple[Recording, np.random.Generator]:
+    """The tool's recording for `seed`, and the generator (its state after recording)."""
+    t = TRAINING[task]
+    rng = np.random.default_rng([seed, list(TRAINING).index(task)])
+    return record_session(REAL_TOOLS[task], cycles=t.cycles + t.heldout_cycles, rng=rng), rng
+
+
 def train_task_models(seed: int = 0) -> dict[str, tuple[TaskModel, Recording, float]]:
     """Every rotary task: (model, its recording, held-out RMS error in N·m), for one seed."""
     out = {}
-    for offset, (task, t) in enumerate(TRAINING.items()):
-        rng = np.random.default_rng([seed, offset])
-        rec = record_session(REAL_TOOLS[task], cycles=t.cycles + t.heldout_cycles, rng=rng)
+    for task, t in TRAINING.items():
+        rec, rng = _recorded(task, seed)
         model, _ = fit_task_model(rec, t, rng=rng)
         out[task] = (model, rec, heldout_rms_nm(model, rec, t))
+    return out
+
+
+def init_d_sweep(task: str, factors: tuple[float, ...], seed: int = 0) -> dict[str, list]:
+    """Field count and held-out RMS (N·m) with init_D scaled by each factor, on one recording.
+
+    Seed 000 gives neither init_D nor w_gen, and the field count follows init_D: a field is
+    created where no field is activated above w_gen, so narrower initial fields mean more of
+    them. The shuffles are the same for every factor (factor 1 is the shipped model).
+    """
+    t = TRAINING[task]
+    rec, rng = _recorded(task, seed)
+    state = rng.bit_generator.state
+    out: dict[str, list] = {"init_d_per_rad2": [], "fields": [], "heldout_rms_nm": []}
+    for factor in factors:
+        scaled = t.model_copy(update={"init_d_per_rad2": t.init_d_per_rad2 * factor})
+        shuffles = np.random.default_rng()
+        shuffles.bit_generator.state = state
+        model, _ = fit_task_model(rec, scaled, rng=shuffles)
+        out["init_d_per_rad2"].append(scaled.init_d_per_rad2)
+        out["fields"].append(model.fields.n_fields)
+        out["heldout_rms_nm"].append(heldout_rms_nm(model, rec, scaled))
     return out

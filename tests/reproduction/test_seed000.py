@@ -18,6 +18,8 @@ protocol of §IV on the simulated station; about four minutes of CPU) and checks
   (xfail), because its data's own floor (the real jar's sliding model on the same samples) is
   above that; both models are within 10 % of that floor (the models are as good as the data);
 * the receptive-field counts are within ±30 % of the paper's 15 and 18: not reached (xfail).
+  The count follows RFWR's initial distance metric init_D, which the paper does not give: a
+  sweep over x0.5-x8 of ours brackets the paper's counts with held-out errors within 10 %.
 """
 
 from __future__ import annotations
@@ -37,6 +39,7 @@ _FIGURES = (
     "jar_receptive_fields",
     "doorknob_velocity_slice",
     "jar_velocity_slice",
+    "init_d_sweep",
     "doorknob_rendering",
     "jar_rendering",
     "protocol_schedule",
@@ -119,7 +122,8 @@ def test_jar_heldout_error_within_5_percent_of_range(report: dict) -> None:
     reason="D now adapts as in rfwr.m (alpha 250, gamma 1e-7 on angle and torque normalised by "
     "their ranges, transient damping, rate halving): the fields widen by 4-14 % but the same 10 "
     "are created and none is pruned: the count is set by init_d 150 rad^-2, w_gen and the data "
-    "range, where the paper has 15; matching it would mean tuning init_d to the target",
+    "range, where the paper has 15 (reached at init_d 424, with the same held-out error: the "
+    "sweep test below); we do not tune an unstated parameter to a count",
 )
 def test_doorknob_receptive_fields_near_paper(report: dict) -> None:
     assert 15 * 0.7 <= _value(report, "doorknob_receptive_fields") <= 15 * 1.3
@@ -128,10 +132,24 @@ def test_doorknob_receptive_fields_near_paper(report: dict) -> None:
 @pytest.mark.xfail(
     strict=True,
     reason="as for the doorknob (D adapts by -10 % to +41 %, the same 9 fields, none pruned): "
-    "9 at init_d 1200 rad^-2 over the jar's 0.67 rad of recorded angle, where the paper has 18",
+    "9 at init_d 1200 rad^-2 over the jar's 0.67 rad of recorded angle, where the paper has 18 "
+    "(16-20 at init_d 4800-6800)",
 )
 def test_jar_receptive_fields_near_paper(report: dict) -> None:
     assert 18 * 0.7 <= _value(report, "jar_receptive_fields") <= 18 * 1.3
+
+
+@pytest.mark.parametrize(("task", "paper"), [("doorknob", 15), ("jar", 18)])
+def test_field_count_follows_init_d_and_accuracy_does_not(
+    report: dict, task: str, paper: int
+) -> None:
+    # why the two xfails above are a choice of resolution, not of fit: over init_D x0.5-x8 the
+    # count at least doubles and brackets the paper's, while the held-out error moves < 10 %
+    sweep = _value(report, f"{task}_receptive_fields_vs_init_d")
+    fields, errors = sweep["fields"], sweep["heldout_rms_nm"]
+    assert fields[-1] >= 2 * fields[0]
+    assert min(fields) <= paper <= max(fields)
+    assert max(errors) <= 1.1 * min(errors)
 
 
 def test_task_models_deterministic_for_a_seed() -> None:
