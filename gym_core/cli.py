@@ -94,8 +94,7 @@ def up(config: Annotated[Path, typer.Argument(help="Clinic file (TOML).")]) -> N
         while not stop.wait(1.0):
             for note in supervisor.check():
                 warn(note)
-            if core := [n for n in supervisor.given_up if n in ("router", "history", "scheduler")]:
-                # A station or the dashboard may stay down; the clinic cannot work without these.
+            if core := supervisor.essential_given_up:
                 raise GymError(
                     f"{', '.join(core)} kept crashing; stopping the clinic "
                     f"(logs in {clinic.data_dir / 'logs'})"

@@ -28,10 +28,15 @@ SUPERVISOR_PID_ENV = "REHAB_GYM_SUPERVISOR_PID"
 
 @dataclass
 class ProcessSpec:
-    """One child: its name, its `rehab-gym` arguments, and whether to restart it on a crash."""
+    """One child: its name, its `rehab-gym` arguments, and whether to restart it on a crash.
+
+    `essential`: the clinic cannot work without it (router, history, scheduler); a station or
+    the dashboard may stay down.
+    """
 
     name: str
     args: list[str]
+    essential: bool = False
     restart: bool = True
     popen: subprocess.Popen[bytes] | None = field(default=None, repr=False)
     restarts: int = 0
@@ -46,9 +51,9 @@ def clinic_processes(
 ) -> list[ProcessSpec]:
     """The processes of one clinic, in start order."""
     cfg = ["--config", str(config_path)]
-    specs = [ProcessSpec("router", ["router", "run", *cfg])] if router else []
-    specs.append(ProcessSpec("history", ["history", "serve", *cfg]))
-    specs.append(ProcessSpec("scheduler", ["scheduler", "run", *cfg]))
+    specs = [ProcessSpec("router", ["router", "run", *cfg], essential=True)] if router else []
+    specs.append(ProcessSpec("history", ["history", "serve", *cfg], essential=True))
+    specs.append(ProcessSpec("scheduler", ["scheduler", "run", *cfg], essential=True))
     specs += [ProcessSpec(f"station-{sid}", ["station", "run", sid, *cfg]) for sid in station_ids]
     if dashboard_args is not None:
         specs.append(ProcessSpec("dashboard", ["dashboard", *cfg, *dashboard_args]))
@@ -99,6 +104,11 @@ class Supervisor:
     def given_up(self) -> list[str]:
         """Names of the children that crashed too often to be restarted again."""
         return [spec.name for spec in self.specs if not spec.restart]
+
+    @property
+    def essential_given_up(self) -> list[str]:
+        """The given-up children the clinic cannot work without."""
+        return [spec.name for spec in self.specs if spec.essential and not spec.restart]
 
     def stop(self) -> None:
         """SIGTERM every child (last started first), then SIGKILL what is left after a grace."""

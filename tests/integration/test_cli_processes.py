@@ -150,17 +150,25 @@ def test_the_children_of_a_killed_up_stop_by_themselves(clinic, clinic_file):
 
 def test_a_child_that_keeps_crashing_is_given_up_and_reported_once(tmp_path):
     # `rehab-gym no-such-command` exits with 2 at once, like a router whose port is taken.
-    supervisor = Supervisor([ProcessSpec("router", ["no-such-command"])], tmp_path)
+    specs = [
+        ProcessSpec("router", ["no-such-command"], essential=True),
+        ProcessSpec("station-s1", ["no-such-command"]),
+    ]
+    supervisor = Supervisor(specs, tmp_path)
     notes: list[str] = []
-    with supervisor:  # starts the child
+    with supervisor:  # starts the children
         deadline = time.monotonic() + 120
-        while not supervisor.given_up and time.monotonic() < deadline:
+        while len(supervisor.given_up) < 2 and time.monotonic() < deadline:
             notes += supervisor.check()
             time.sleep(0.1)
         notes += supervisor.check()
-    assert supervisor.given_up == ["router"]
-    assert [n for n in notes if "not restarted" in n] == ["router exited with 2; not restarted"]
-    assert sum("restart " in n for n in notes) == 5
+    assert supervisor.given_up == ["router", "station-s1"]
+    assert supervisor.essential_given_up == ["router"]  # what makes `up` stop the clinic
+    assert sorted(n for n in notes if "not restarted" in n) == [
+        "router exited with 2; not restarted",
+        "station-s1 exited with 2; not restarted",
+    ]
+    assert sum("restart " in n for n in notes) == 10
 
 
 def test_demo_runs_a_session_and_reports_where_the_data_lives(tmp_path):
