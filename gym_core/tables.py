@@ -29,16 +29,16 @@ def _performance(trial: TrialResult) -> str:
 
 
 def trial_table(trials: Iterable[TrialResult], *, title: str) -> Table:
-    """A table of trial results (one row each)."""
+    """A table of trial results (one row each); `success` is the task's test rule's verdict."""
     table = Table(
-        "trial", "patient", "station", "task", "phase", "difficulty", "status", "performance",
-        title=title,
+        "trial", "patient", "station", "task", "phase", "difficulty", "status", "success",
+        "performance", title=title,
     )  # fmt: skip
     for t in trials:
         status = t.status if not t.abort_reason else f"{t.status}: {t.abort_reason}"
         table.add_row(
             t.trial_id, t.patient_id, t.station_id, t.task, t.phase or "-",
-            f"{t.difficulty:.2f}", status, _performance(t),
+            f"{t.difficulty:.2f}", status, "yes" if t.success else "no", _performance(t),
         )  # fmt: skip
     return table
 
