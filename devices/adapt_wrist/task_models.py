@@ -10,6 +10,8 @@ dynamic model, and are left out. Training is deterministic for a seed.
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -168,13 +170,10 @@ def init_d_sweep(task: str, factors: tuple[float, ...], seed: int = 0) -> dict[s
     """
     t = TRAINING[task]
     rec, rng = _recorded(task, seed)
-    state = rng.bit_generator.state
     out: dict[str, list] = {"init_d_per_rad2": [], "fields": [], "heldout_rms_nm": []}
     for factor in factors:
         scaled = t.model_copy(update={"init_d_per_rad2": t.init_d_per_rad2 * factor})
-        shuffles = np.random.default_rng()
-        shuffles.bit_generator.state = state
-        model, _ = fit_task_model(rec, scaled, rng=shuffles)
+        model, _ = fit_task_model(rec, scaled, rng=copy.deepcopy(rng))
         out["init_d_per_rad2"].append(scaled.init_d_per_rad2)
         out["fields"].append(model.fields.n_fields)
         out["heldout_rms_nm"].append(heldout_rms_nm(model, rec, scaled))
