@@ -242,8 +242,11 @@ def run_rosati_experiment(out_dir: Path, *, seed: int = 0, progress=None) -> dic
             f"7 x 7 grid's {_GRID_DEPTH_M * 100:g} cm below the path: where the mass leaves it, "
             "g underflows and it sags to m g / K_P (settings_that_left_the_grid); where it "
             "stays, multiple-a, whose two models each learn for half the cycle, is still "
-            "above the bound after 15 repetitions. No single Lambda meets the bound for all "
-            "three controllers with this grid and a start from rest with zero amplitudes",
+            "above the bound after 15 repetitions. The time-based controller meets the bound "
+            "only in a narrow band of Lambda (run by hand: 0.033 cm at 0.75, 0.021 at 1, 0.0145 "
+            "at 1.5, 0.057 at 2 s^-1), and in it the spatial controllers lose the grid: no "
+            "single Lambda meets the bound for all three with this grid and a start from rest "
+            "with zero amplitudes",
         },
         "rosati_max_vertical_error_tau_2s_cm": {
             "value": max(float(np.abs(runs[(c, 2.0)]["my_m"]).max()) for c in CONTROLLERS) * 100,
