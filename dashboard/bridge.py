@@ -90,6 +90,9 @@ class DashboardBridge:
             s.id: _StationView(device_kind=s.device) for s in clinic.stations
         }
         self._patients: dict[str, _PatientView] = {}
+        # A station resends a result until the history acknowledges it, and republishes a
+        # finished one when its command is repeated: count and plot each trial once.
+        self._trial_ids: set[str] = set()
         self._last_overview_s = 0.0
         fifo = zenoh.handlers.FifoChannel
         self._subs = {
@@ -211,8 +214,16 @@ class DashboardBridge:
                 recording=self._rec,
             )
 
+    @property
+    def trials_logged(self) -> int:
+        """Distinct trials logged so far."""
+        return len(self._trial_ids)
+
     def _on_trial(self, sample: zenoh.Sample) -> None:
         result = decode(sample.payload.to_bytes(), TrialResult)
+        if result.trial_id in self._trial_ids:
+            return
+        self._trial_ids.add(result.trial_id)
         view = self._view(result.station_id)
         view.trials += 1
         patient = self._patients.setdefault(result.patient_id, _PatientView())
