@@ -69,6 +69,7 @@ class _PatientView:
     trials: int = 0
     last_task: str = ""
     per_task: dict[str, int] = field(default_factory=dict)
+    successes_per_task: dict[str, int] = field(default_factory=dict)
 
 
 class DashboardBridge:
@@ -230,6 +231,8 @@ class DashboardBridge:
         patient.trials += 1
         patient.last_task = result.task
         patient.per_task[result.task] = patient.per_task.get(result.task, 0) + 1
+        successes = patient.successes_per_task.get(result.task, 0)
+        patient.successes_per_task[result.task] = successes + result.success
         rr.set_time("trial", sequence=view.trials, recording=self._rec)
         self._set_time(view)
         for name, value in result.metrics.items():
@@ -317,6 +320,17 @@ class DashboardBridge:
         if not force and now - self._last_overview_s < _OVERVIEW_PERIOD_S:
             return
         self._last_overview_s = now
+        # Static: the board shows the clinic as it is now at any cursor on any timeline (the
+        # stations' simulated clocks differ); its history is in the events and schedules.
+        rr.log(
+            "clinic/overview",
+            rr.TextDocument(self.overview_markdown(), media_type=rr.MediaType.MARKDOWN),
+            static=True,
+            recording=self._rec,
+        )
+
+    def overview_markdown(self) -> str:
+        """The clinic board: one row per station, then one per patient seen."""
         rows = ["| station | device | state | patient | task | difficulty | trials | health |"]
         rows.append("| --- | --- | --- | --- | --- | --- | --- | --- |")
         for sid, view in sorted(self._stations.items()):
@@ -335,20 +349,16 @@ class DashboardBridge:
             )
         rows += [
             "",
-            "| patient | trials | last task | trials per task |",
+            "| patient | trials | last task | successes / trials per task |",
             "| --- | --- | --- | --- |",
         ]
         for pid, patient in sorted(self._patients.items()):
-            per_task = ", ".join(f"{t}: {n}" for t, n in sorted(patient.per_task.items()))
+            per_task = ", ".join(
+                f"{t}: {patient.successes_per_task[t]}/{n}"
+                for t, n in sorted(patient.per_task.items())
+            )
             rows.append(f"| {pid} | {patient.trials} | {patient.last_task} | {per_task} |")
-        # Static: the board shows the clinic as it is now at any cursor on any timeline (the
-        # stations' simulated clocks differ); its history is in the events and schedules.
-        rr.log(
-            "clinic/overview",
-            rr.TextDocument("\n".join(rows), media_type=rr.MediaType.MARKDOWN),
-            static=True,
-            recording=self._rec,
-        )
+        return "\n".join(rows)
 
 
 #: 3 axes x 360 RBFs (8 x 5 x 3 grid) of the Pneu-WREX controller.
