@@ -119,6 +119,7 @@ def run_demo(
             {
                 "trial_id": t.trial_id,
                 "status": t.status,
+                "success": t.success,
                 "mode": t.mode,
                 "metrics": t.metrics,
                 "raw_data_path": t.raw_data_path,

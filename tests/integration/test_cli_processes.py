@@ -19,6 +19,7 @@ from gym_core.bus import open_session
 from gym_core.client import ClinicClient
 from gym_core.config import ClinicConfig
 from gym_core.supervisor import ProcessSpec, Supervisor
+from scheduler.task_bank import success_rule_for
 
 from .procs import wait_for
 
@@ -182,6 +183,8 @@ def test_demo_runs_a_session_and_reports_where_the_data_lives(tmp_path):
     assert len(summary["trials"]) == 2
     assert all(t["status"] == "completed" for t in summary["trials"])
     assert all(0.0 < t["metrics"]["rms_error_rad"] < 1.0 for t in summary["trials"])
+    rule = success_rule_for("theradrive", "tracking")
+    assert all(t["success"] == rule.judge(t["metrics"]) for t in summary["trials"])
     assert summary["data_dir"].startswith(str(tmp_path))
     assert os.path.exists(summary["history_database"])
     assert all(os.path.exists(t["raw_data_path"]) for t in summary["trials"])
