@@ -7,6 +7,7 @@ their handles, and an unclosed session hangs the process at exit (DESIGN.md §6)
 from __future__ import annotations
 
 import json
+import re
 import threading
 import time
 from typing import Literal
@@ -57,8 +58,11 @@ def open_session(
         except zenoh.ZError as err:
             where = list(bus.router_listen if mode == "router" else bus.connect)
             if time.monotonic() >= deadline:
+                # Zenoh appends the Rust source line of the failure: of no use to a coordinator.
+                reason = re.sub(r"\s+at \S+\.rs:\d+\.?$", "", str(err))
+                hint = "" if mode == "router" else " (is the clinic up? `rehab-gym up` starts it)"
                 raise TransportError(
-                    f"cannot open a Zenoh {mode} session on {where}: {err}"
+                    f"cannot open a Zenoh {mode} session on {where}{hint}: {reason}"
                 ) from None
             if stop.wait(0.05):
                 raise TransportError(f"stopped while waiting for the bus on {where}") from None

@@ -80,7 +80,7 @@ def test_errors_are_one_clear_line_and_exit_code_2(tmp_path, clinic_file):
         (["patients", "list", "--config", str(tmp_path / "none.toml")], "no such clinic file"),
         (["patients", "show", "ghost", "--config", str(clinic_file)], "no patient 'ghost'"),
         (["patients", "add", "bad/id", "--config", str(clinic_file)], "patient_id"),
-        (["history", "show", "p01", "--config", str(clinic_file)], "cannot open a Zenoh"),
+        (["history", "show", "p01", "--config", str(clinic_file)], "(is the clinic up?"),
     ]
     for args, message in cases:
         done = _cli(*args)
@@ -88,3 +88,4 @@ def test_errors_are_one_clear_line_and_exit_code_2(tmp_path, clinic_file):
         lines = [line for line in done.stderr.splitlines() if line.strip()]
         assert len(lines) == 1 and message in lines[0], (args, done.stderr)
         assert "Traceback" not in done.stderr
+        assert ".rs:" not in done.stderr  # no Rust source locations from Zenoh's errors
