@@ -124,6 +124,10 @@ class StationDriver(abc.ABC):
         """Task names this station offers to the scheduler."""
 
     @abc.abstractmethod
+    def modes(self) -> tuple[str, ...]:
+        """Trial modes (control modes, protocol variants) this station runs."""
+
+    @abc.abstractmethod
     def start_trial(
         self,
         *,

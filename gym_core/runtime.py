@@ -167,10 +167,17 @@ class StationRuntime:
                 return CommandReply(accepted=True, reason="already done")
             if self._current is not None or self._commands:
                 return CommandReply(accepted=False, reason="busy")
+            # Refused, not run: a plan with a typo would otherwise file an aborted trial per
+            # planned trial (the runtime files every trial it takes).
             if command.task not in self._driver.tasks():
                 return CommandReply(
                     accepted=False,
                     reason=f"task {command.task!r} not offered; tasks: {self._driver.tasks()}",
+                )
+            if command.mode not in self._driver.modes():
+                return CommandReply(
+                    accepted=False,
+                    reason=f"mode {command.mode!r} not offered; modes: {self._driver.modes()}",
                 )
             self._commands.append(command)
             return CommandReply(accepted=True)

@@ -251,6 +251,10 @@ class PneuWrexDriver(StationDriver):
         """The protocols of seed 002."""
         return TASKS
 
+    def modes(self) -> tuple[str, ...]:
+        """The controllers of seeds 002 and 001, and backdrive (see the module docstring)."""
+        return MODES
+
     def start_trial(
         self,
         *,

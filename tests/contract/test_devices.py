@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from devices.registry import DRIVERS, make_driver
 from devices.theradrive.sim import TheradriveSim
 from tests.contract.check_device import check_device
 
@@ -32,3 +33,17 @@ def test_rates_are_checked_at_construction():
     for period, step in ((0.001, 0.0003), (0.0005, 0.001)):
         with pytest.raises(ValueError, match="whole number"):
             whole_substeps(period, step)
+
+
+@pytest.mark.parametrize("kind", sorted(DRIVERS))
+def test_a_driver_runs_exactly_the_modes_it_names(kind) -> None:
+    # The runtime refuses a command whose task or mode the driver does not name, so what a
+    # driver names and what its start_trial accepts must be the same set.
+    driver = make_driver(kind)
+    assert driver.tasks() and driver.modes()
+    task = driver.tasks()[0]
+    trial = {"task": task, "difficulty": 1.0, "duration_s": 30.0, "seed": 0, "patient": {}}
+    for mode in driver.modes():
+        driver.start_trial(mode=mode, learned_state=None, **trial)
+    with pytest.raises(ValueError, match="mode"):
+        driver.start_trial(mode="warp", learned_state=None, **trial)

@@ -105,11 +105,17 @@ def test_malformed_commands_are_rejected_counted_and_harmless(station):
         10,
         "the rejections to be counted",
     )
+    # A mode the station does not run is refused like an unknown task: nothing is filed.
+    valid = StartTrial.model_validate_json(_start("t-warp", duration_s=5.0))
+    reply = _command(session, keys, encode(valid.model_copy(update={"mode": "warp"})))
+    assert not reply.accepted and "mode 'warp' not offered" in reply.reason
     # A well-formed command the device cannot run is filed as an aborted trial, not a crash.
-    bad_mode = StartTrial.model_validate_json(_start("t-warp", duration_s=5.0))
-    assert _command(session, keys, encode(bad_mode.model_copy(update={"mode": "warp"}))).accepted
-    warp = wait_for(lambda: listener.results.get("t-warp"), 30, "the refused trial's result")
-    assert warp.status == "aborted" and warp.abort_reason.startswith("invalid_command")
+    bad_patient = valid.model_copy(update={"trial_id": "t-bad", "patient": {"impairment_a": -1}})
+    assert _command(session, keys, encode(bad_patient)).accepted
+    bad = wait_for(lambda: listener.results.get("t-bad"), 30, "the refused trial's result")
+    assert bad.status == "aborted" and bad.abort_reason.startswith("invalid_command")
+    assert "impairment_a" in bad.abort_reason
+    assert "t-warp" not in listener.results
     # Still serving: a valid trial runs to completion.
     assert _command(session, keys, _start("t-ok", duration_s=5.0)).accepted
     result = wait_for(lambda: listener.results.get("t-ok"), 60, "the trial result")
