@@ -25,7 +25,8 @@ def run_block_session(link: StationLink, clinic: ClinicConfig, plan: SessionPlan
     """Run `plan` to its end; True if it completed, False if abandoned (or stopped)."""
     history = link.history(plan.patient_id)
     if history.patient is None:
-        link.publish_event(plan.session_id, plan.patient_id, "abandoned", detail="unknown patient")
+        detail = f"patient {plan.patient_id!r} is not registered"  # as a clinic session says
+        link.publish_event(plan.session_id, plan.patient_id, "abandoned", detail=detail)
         return False
     device = clinic.station(plan.station_id).device
     patient = device_patient(history.patient, device)

@@ -17,8 +17,10 @@ import pytest
 
 from gym_core.bus import open_session
 from gym_core.client import ClinicClient
+from gym_core.clinic import run_session
 from gym_core.config import ClinicConfig
 from gym_core.supervisor import ProcessSpec, Supervisor
+from protocols import SessionPlan
 from scheduler.task_bank import success_rule_for
 
 from .procs import wait_for
@@ -135,6 +137,19 @@ def test_a_second_up_of_a_running_clinic_is_refused_and_the_first_runs_on(clinic
             assert client.alive() >= _EVERY_PROCESS
         _out, err = _sigterm(up)
     assert up.returncode == 0 and "restart" not in err, err
+
+
+def test_a_block_for_an_unregistered_patient_ends_at_once_naming_the_patient(clinic, clinic_file):
+    plan = SessionPlan(
+        session_id="s-ghost", patient_id="ghost", station_id="td1", task="tracking",
+        mode="position_adaptive", trials=3, trial_duration_s=5.0,
+    )  # fmt: skip
+    with _up(clinic_file) as up:
+        with _client_once_up(clinic) as client:
+            outcome = run_session(client, plan, timeout_s=60)
+        _sigterm(up)
+    assert outcome.final is not None and outcome.final.event == "abandoned"
+    assert outcome.final.detail == "patient 'ghost' is not registered"
 
 
 def test_the_children_of_a_killed_up_stop_by_themselves(clinic, clinic_file):
