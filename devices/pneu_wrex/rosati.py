@@ -132,6 +132,9 @@ def period_two_ratio(gamma: np.ndarray, alpha: np.ndarray, lambda_per_s: float) 
     e_{k+1} = e_k (1 - q) / (1 + q), with kappa = gamma sum_i sqrt(2 pi) sigma g_i(t)
     = 2 pi gamma sigma^2 / spacing and q = kappa Lambda / (2 K_P). q = 1 is dead-beat; q >> 1
     alternates in sign and decays slowly (the period-two mode of rosati_max_vertical_error_cm).
+    First order: it leaves out the mass's own slow vertical mode (K_D / K_P = 3.5 s), so it
+    holds best where the learning dominates (the report's `rosati_time_based_period_two_ratio`
+    says how well over the sweep).
     """
     q = _learning_gain(gamma, alpha, lambda_per_s)
     return (1.0 - q) / (1.0 + q)
@@ -142,6 +145,20 @@ def _learning_gain(gamma, alpha, lambda_per_s: float) -> np.ndarray:
     spacing = _TIME_GRID.spacing_s
     sigma = np.asarray(alpha) * spacing
     return np.pi * np.asarray(gamma) * sigma**2 / spacing * lambda_per_s / _KP
+
+
+def _period_two_fit(my_per_rep: np.ndarray, predicted: np.ndarray, last: int = 6) -> dict:
+    """How many settings alternate in sign through the last `last` repetitions, and how many
+    of those decay at the predicted ratio within 5 % and 10 % (geometric mean over them)."""
+    recent = my_per_rep[-last - 1 :]
+    alternating = (np.sign(recent[1:]) != np.sign(recent[:-1])).all(axis=0)
+    mean_ratio = -(np.abs(recent[-1] / recent[0]) ** (1.0 / last))
+    deviation = np.abs(mean_ratio / predicted - 1.0)
+    return {
+        "alternating_settings": int(alternating.sum()),
+        "within_5_pct": int((alternating & (deviation < 0.05)).sum()),
+        "within_10_pct": int((alternating & (deviation < 0.10)).sum()),
+    }
 
 
 def _at_matched_gp(result: dict) -> float:
@@ -176,6 +193,7 @@ def run_rosati_experiment(out_dir: Path, *, seed: int = 0, progress=None) -> dic
     )
     low_ratio = np.abs(period_two_ratio(worst["gamma"], worst["alpha"], _LOW_LAMBDA)).max()
     measured_ratio = float(worst["my_per_rep_m"][-1, k] / worst["my_per_rep_m"][-2, k])
+    fit = _period_two_fit(worst["my_per_rep_m"], predicted)
     plots.plot_rosati(out_dir, runs, CONTROLLERS)
     low_worst = low[("time_based", None)]
     low_k = int(np.argmax(np.abs(low_worst["my_m"])))
@@ -218,14 +236,18 @@ def run_rosati_experiment(out_dir: Path, *, seed: int = 0, progress=None) -> dic
         "rosati_time_based_period_two_ratio": {
             "value": {"measured": measured_ratio, "predicted": float(predicted[k]),
                       "predicted_range_over_sweep": [float(predicted.min()),
-                                                     float(predicted.max())]},
+                                                     float(predicted.max())], **fit},
             "paper": "not in the paper",
             "note": "m_y(15) / m_y(14) of the time-based controller at the worst setting, "
             "against (1 - q) / (1 + q), q = pi gamma alpha^2 spacing Lambda / K_P "
             "(`period_two_ratio`: a constant error is learnt as the time window passes, and at "
             "any instant the force has taken half of its cycle's correction). q = 1 is "
             f"dead-beat; at Lambda = {_LAMBDA:g} s^-1, q is {q.min():.1f}-{q.max():.1f} over the "
-            "sweep",
+            "sweep. Over the sweep (a first-order model): in the settings where m_y alternates "
+            "in sign through the last six repetitions, their mean ratio (geometric) against the "
+            "prediction; it is least accurate at alpha = 1 and high gamma (decays faster than "
+            "predicted) and where gamma is low (the mass's own 3.5 s vertical mode, "
+            "K_D / K_P, is not quiet within a 5 s cycle)",
         },
         "rosati_low_lambda_max_vertical_error_cm": {
             "value": {c: float(v.max()) for c, v in low_vertical.items()},

@@ -55,6 +55,9 @@ def test_time_based_vertical_error_alternates_at_the_predicted_ratio(report):
     ratio = report[1]["metrics"]["rosati_time_based_period_two_ratio"]["value"]
     assert ratio["measured"] < -0.9
     assert ratio["measured"] == pytest.approx(ratio["predicted"], rel=0.03)
+    # a first-order model: most of the sweep's alternating settings follow it within 10 %
+    assert ratio["alternating_settings"] >= 20
+    assert ratio["within_10_pct"] >= 0.75 * ratio["alternating_settings"]
 
 
 def test_a_small_lambda_damps_the_time_based_mode_but_loses_the_spatial_grid(report):
