@@ -355,7 +355,7 @@ def session_run(
         )
     if as_json:
         print(json.dumps([t.model_dump() for t in outcome.trials], indent=2))
-    else:
+    elif outcome.trials:  # a session refused at its first trial has no table to show
         console.print(trial_table(outcome.trials, title=f"session {session_plan.session_id}"))
     if outcome.final is None or outcome.final.event != "completed":
         detail = outcome.final.detail if outcome.final else "timed out"
