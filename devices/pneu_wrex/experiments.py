@@ -16,6 +16,7 @@ import numpy as np
 from devices.pneu_wrex.control import AdaptiveParams, SpatialBasis, effective_gains
 from devices.pneu_wrex.rosati import run_rosati_experiment
 from devices.pneu_wrex.station import PneuWrexDriver
+from gym_core.errors import SafetyError
 
 __all__ = ["run_pneu_wrex_experiment", "run_rosati_experiment"]
 
@@ -26,12 +27,17 @@ _INTERIOR_NODE_M = np.array([-0.15, 0.30, -0.25])
 _PAPER_UPSILON_BASIS = SpatialBasis(sigma_m=0.10)
 _COHORT_FM = (10.0, 22.0, 35.0, 48.0, 60.0)
 _FIG5_FM = (16.0, 53.0)
+_HANDOVER_S = 10.0
+_ZERO_START_SEEDS = tuple(range(400, 408))
 
 
-def _trial(driver, task, mode, fm, weight, seed, duration_s=1e4, keep_rows=False):
+def _trial(
+    driver, task, mode, fm, weight, seed, duration_s=1e4, keep_rows=False, patient_extra=None
+):
     program = driver.start_trial(
         task=task, mode=mode, difficulty=1.0, duration_s=duration_s, seed=seed,
-        patient={"fugl_meyer": fm, "arm_weight_n": weight}, learned_state=None,
+        patient={"fugl_meyer": fm, "arm_weight_n": weight, **(patient_extra or {})},
+        learned_state=None,
     )  # fmt: skip
     rows = []
     while not program.done:
@@ -121,6 +127,34 @@ def _paper_upsilon_cohort(weights: np.ndarray, progress) -> tuple[np.ndarray, np
     return np.array(errors), np.array(assists)
 
 
+def _zero_start(progress) -> dict:
+    """The paper's start from zero amplitudes, FM 10, on the stated and the paper-upsilon grid.
+
+    The 40 N arm is handed over in 10 s (a therapist letting go), side-to-side with forgetting,
+    one trial per seed of `_ZERO_START_SEEDS` (patient noise): how many ended in a safety stop,
+    and the final vertical error (cm) of the others.
+    """
+    grids = {"stated_grid": SpatialBasis(), "paper_upsilon_grid": _PAPER_UPSILON_BASIS}
+    out = {}
+    for k, (name, basis) in enumerate(grids.items()):
+        driver = PneuWrexDriver(controller_overrides={"basis": basis}, prior_support_n=0.0)
+        stops, errors = [], []
+        for seed in _ZERO_START_SEEDS:
+            try:
+                metrics, _ = _trial(
+                    driver, "side_to_side", "aan_forgetting", _COHORT_FM[0], 40.0, seed,
+                    patient_extra={"handover_s": _HANDOVER_S},
+                )  # fmt: skip
+                errors.append(round(metrics["final_vertical_error_m"] * 100.0, 2))
+            except SafetyError as err:
+                stops.append(err.reason)
+        out[name] = {"safety_stops": len(stops), "stop_reasons": sorted(set(stops)),
+                     "final_error_cm_of_the_others": errors}  # fmt: skip
+        if progress:
+            progress("pneu-wrex: start from zero amplitudes", 0.85 + 0.05 * (k + 1))
+    return out
+
+
 def _linear_fit(x: np.ndarray, y: np.ndarray) -> tuple[float, float, float]:
     slope, intercept = np.polyfit(x, y, 1)
     resid = y - (slope * x + intercept)
@@ -163,6 +197,7 @@ def run_pneu_wrex_experiment(out_dir: Path, *, seed: int = 0, progress: Progress
     for mode in ("aan_forgetting", "aan_no_forgetting", "backdrive"):
         spatial[mode] = _trial(driver, "spatial_tracking", mode, 53.0, 40.0, seed + 300,
                                duration_s=64.5, keep_rows=True)  # fmt: skip
+    zero_start = _zero_start(progress)
     if progress:
         progress("pneu-wrex: plots", 0.95)
     metrics.update({
@@ -201,6 +236,15 @@ def run_pneu_wrex_experiment(out_dir: Path, *, seed: int = 0, progress: Progress
             "note": "mean |z error| over movements 3-5, arm relaxed. With forgetting eq. 18 "
             "predicts W / (tau g_I) = 40 / 1123 = 3.6 cm on the stated grid (1.7 cm with the "
             "paper's upsilon = 5.45)",
+        },
+        "zero_start_fm10_vertical_error_cm": {
+            "value": zero_start, "paper": "the always-active runs start from zero amplitudes",
+            "note": "why our first sessions start from a 40 N support model instead: FM 10, "
+            f"side-to-side with forgetting from zero amplitudes, the arm handed over in "
+            f"{_HANDOVER_S:g} s, {len(_ZERO_START_SEEDS)} seeds of patient noise. On the stated "
+            "grid the model often learns too slowly to catch the arm (a safety stop at the "
+            "workspace floor), on the paper's upsilon it catches it every time. Dropped at "
+            "once (no handover), the arm trips the 1 m/s speed cap on both grids",
         },
         "spatial_tracking_mean_force_n": {
             "value": {k: v[0]["mean_force_magnitude_n"] for k, v in spatial.items()},
@@ -255,7 +299,8 @@ def _parameters(weights: np.ndarray) -> dict:
                           "an FM 10 arm falls to the workspace stop on its first pass into "
                           "unlearned cells even when its weight is handed over in 10 s (a "
                           "therapist letting go), with forgetting at t = 12 s. The cause is the "
-                          "grid's upsilon, not the actuator (6 Hz) or tone (25 N/m at FM 10)"},
+                          "grid's upsilon, not the actuator (6 Hz) or tone (25 N/m at FM 10): "
+                          "see zero_start_fm10_vertical_error_cm"},
         "integration": {"value": "MuJoCo implicitfast, 0.5 ms, control 1 kHz (2 substeps)",
                         "reason": "seed 002 samples at 1 kHz"},
         "actuator": {"value": "force source, 6 Hz first-order lag, +-60 N per axis",

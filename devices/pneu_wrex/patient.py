@@ -6,7 +6,8 @@ q = FM / 66 the Fugl-Meyer arm score as a fraction (0 = no movement, 1 = unimpai
 * Passive arm (`passive_arm_force_n`, applied by the simulation): weight W downwards
   (`arm_weight_n`, seed 002: "typically ~40 N"), tone as a spring of stiffness
   k_tone (1 - q) towards a flexed rest posture (hand down and towards the body, the flexor
-  synergy), and viscous damping of the arm's tissues.
+  synergy), and viscous damping of the arm's tissues. The weight can be handed over linearly in
+  the trial's first `handover_s` (a therapist letting go; default 0, the arm is in the cuff).
 * Voluntary force, F_v = sat(u - q (K_fb e + D_fb e')), e = x - x_d, saturated in magnitude at
   the force capacity F_cap = c W q (c = `capacity_ratio`): the weaker the patient, the less
   force and the softer the online correction (movement quality).
@@ -90,6 +91,7 @@ class PatientParams(BaseModel):
     learning_rate_n_per_m_s: float = Field(400.0, ge=0.0)  # kappa at FM = 66
     forgetting_tau_s: float = Field(5.0, gt=0.0)  # tau_h, the patient's own forgetting
     noise_n: float = Field(1.0, ge=0.0)  # motor noise at FM = 0
+    handover_s: float = Field(0.0, ge=0.0)  # the therapist lets go of the arm over this time
     period_s: float = Field(0.001, gt=0.0)
 
     @property
@@ -124,6 +126,7 @@ class PatientParams(BaseModel):
             arm_weight_n=self.arm_weight_n,
             arm_mass_kg=self.arm_mass_kg,
             tone_n_per_m=self.max_tone_n_per_m * (1.0 - self.ability),
+            handover_s=self.handover_s,
         )
 
 

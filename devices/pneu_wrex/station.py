@@ -29,10 +29,11 @@ starts from a uniform vertical support of `prior_support_n` (40 N, a nominal arm
 the paper's zero: on the stated grid (upsilon = 2.51, not the printed 5.45) the model learns
 gamma upsilon delta = 105 N/(m s) of error, half the paper's rate, too slowly to catch a
 severely impaired 40 N arm on its first pass into unlearned cells. Tried and rejected: zero
-amplitudes with the weight handed over in 5 or 10 s (`ArmParams.handover_s`), where an FM 10
-arm still reaches the workspace stop within 12 s with forgetting.
-The spatial single-a amplitudes are shared
-by the aan modes and single_a; entries of other modes pass through unchanged.
+amplitudes with the weight handed over in 10 s (the patient's `handover_s`), where an FM 10
+arm mostly still reaches the workspace stop with forgetting (the pneu-wrex report's
+`zero_start_fm10_vertical_error_cm`, which also runs the paper's upsilon, where it does not).
+The spatial single-a amplitudes are shared by the aan modes and single_a; entries of other
+modes pass through unchanged.
 """
 
 from __future__ import annotations

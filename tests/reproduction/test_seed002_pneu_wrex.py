@@ -95,3 +95,14 @@ def test_relaxed_arm_error_is_larger_with_forgetting(metrics):
 def test_relaxed_arm_error_with_forgetting_under_2_cm(metrics):
     errors = metrics["relaxed_phase_vertical_error_cm"]["value"]
     assert max(v for k, v in errors.items() if k.endswith("_aan_forgetting")) < 2.0
+
+
+def test_from_zero_amplitudes_only_the_papers_upsilon_catches_a_severe_arm(metrics):
+    # why first sessions start from a support model (the paper starts from zero): at FM 10
+    # the stated grid's slow learning mostly lets the arm reach the workspace floor, while
+    # the paper's upsilon holds it within the paper's 2 cm on every seed
+    zero = metrics["zero_start_fm10_vertical_error_cm"]["value"]
+    stated, paper = zero["stated_grid"], zero["paper_upsilon_grid"]
+    assert stated["safety_stops"] > len(stated["final_error_cm_of_the_others"])
+    assert stated["stop_reasons"] == ["workspace"]
+    assert paper["safety_stops"] == 0 and max(paper["final_error_cm_of_the_others"]) < 2.0
