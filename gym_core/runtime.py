@@ -169,16 +169,14 @@ class StationRuntime:
                 return CommandReply(accepted=False, reason="busy")
             # Refused, not run: a plan with a typo would otherwise file an aborted trial per
             # planned trial (the runtime files every trial it takes).
-            if command.task not in self._driver.tasks():
-                return CommandReply(
-                    accepted=False,
-                    reason=f"task {command.task!r} not offered; tasks: {self._driver.tasks()}",
-                )
-            if command.mode not in self._driver.modes():
-                return CommandReply(
-                    accepted=False,
-                    reason=f"mode {command.mode!r} not offered; modes: {self._driver.modes()}",
-                )
+            for name, value, offered in (
+                ("task", command.task, self._driver.tasks()),
+                ("mode", command.mode, self._driver.modes()),
+            ):
+                if value not in offered:
+                    return CommandReply(
+                        accepted=False, reason=f"{name} {value!r} not offered; {name}s: {offered}"
+                    )
             self._commands.append(command)
             return CommandReply(accepted=True)
 

@@ -109,6 +109,10 @@ def test_malformed_commands_are_rejected_counted_and_harmless(station):
     valid = StartTrial.model_validate_json(_start("t-warp", duration_s=5.0))
     reply = _command(session, keys, encode(valid.model_copy(update={"mode": "warp"})))
     assert not reply.accepted and "mode 'warp' not offered" in reply.reason
+    reply = _command(session, keys, encode(valid.model_copy(update={"task": "juggling"})))
+    assert (
+        not reply.accepted and "task 'juggling' not offered; tasks: ('tracking',)" in reply.reason
+    )
     # A well-formed command the device cannot run is filed as an aborted trial, not a crash.
     bad_patient = valid.model_copy(update={"trial_id": "t-bad", "patient": {"impairment_a": -1}})
     assert _command(session, keys, encode(bad_patient)).accepted
