@@ -55,12 +55,18 @@ def _sigterm(up: subprocess.Popen[str]) -> tuple[str, str]:
     return up.communicate(timeout=30)
 
 
+#: The `rehab-gym` commands `up` starts its children with.
+_CHILD_ROLES = {"router", "history", "scheduler", "station"}
+
+
 def _role(child: psutil.Process) -> str:
     """The `rehab-gym` command a child of `up` runs: router, history, scheduler or station."""
     try:
-        return child.cmdline()[3]  # python -m gym_core.cli <role> ...
-    except (psutil.Error, IndexError):  # exited, or not yet exec'd
+        role = child.cmdline()[3]  # python -m gym_core.cli <role> ...
+    except (psutil.Error, IndexError):  # exited
         return ""
+    # Forked but not yet exec'd, a child still shows `up`'s own command line.
+    return role if role in _CHILD_ROLES else ""
 
 
 def _children_of(up: subprocess.Popen[str], count: int) -> list[psutil.Process]:
