@@ -308,6 +308,9 @@ class StationRuntime:
         except (ValueError, GymError) as err:
             # A bad trial command (unknown mode, invalid patient) is refused as an aborted trial.
             abort_reason = f"invalid_command: {err}"
+        except Exception as err:  # a fault in the driver must not end the station's loop
+            log.exception("trial %s: the driver could not start it", command.trial_id)
+            abort_reason = f"internal_error: {type(err).__name__}: {err}"
         else:
             try:
                 rows, abort_reason, loop_metrics = self._tick_until_done(command, program)

@@ -154,17 +154,13 @@ class _Workspace:
 class AdaptiveState:
     """Amplitudes A (n_models x n_axes x n_basis, rows = blocks of a) and the active model.
 
-    `step` updates it in place and returns it; copy it to keep one. The first `step` with a
-    given params object builds the buffers it reuses on later ticks (`_work`, not copied).
+    `step` updates it in place and returns it; copy `amplitudes` to keep them. The first `step`
+    with a given params object builds the buffers it reuses on later ticks (`_work`).
     """
 
     amplitudes: np.ndarray
     active_model: int = 0
     _work: _Workspace | None = field(default=None, repr=False, compare=False)
-
-    def copy(self) -> AdaptiveState:
-        """An independent copy."""
-        return AdaptiveState(self.amplitudes.copy(), self.active_model)
 
 
 def initial_state(params: AdaptiveParams, amplitudes: np.ndarray | None = None) -> AdaptiveState:
@@ -172,9 +168,14 @@ def initial_state(params: AdaptiveParams, amplitudes: np.ndarray | None = None) 
     shape = (params.n_models, params.n_axes, params.grid.n_basis)
     if amplitudes is None:
         return AdaptiveState(np.zeros(shape))
-    values = np.array(amplitudes, dtype=float)
+    try:
+        values = np.array(amplitudes, dtype=float)
+    except (TypeError, ValueError) as err:  # a corrupt history entry
+        raise ValueError(f"amplitudes must be numbers: {err}") from None
     if values.shape != shape:
         raise ValueError(f"amplitudes must have shape {shape}, got {values.shape}")
+    if not np.isfinite(values).all():  # a NaN amplitude would become a NaN force
+        raise ValueError("amplitudes must be finite")
     return AdaptiveState(values)
 
 

@@ -8,10 +8,11 @@ Every tick, before the command reaches the actuators:
 * the hand must stay inside the supervised workspace (the mechanical stops shrunk by
   `workspace_margin_m`) -> `SafetyError("workspace")`, and below `speed_cap_m_s`
   -> `SafetyError("speed_cap")`;
-* a latched e-stop -> `SafetyError("estop")`.
+* a NaN command (a controller fault, which clipping would turn into full force) ->
+  `SafetyError("controller_fault")`; a NaN reading fails the check it enters.
 
-The safe state itself (zero assistance) is the device's `enter_safe_state`, which the runtime
-calls after any `SafetyError`.
+The e-stop is the station runtime's (it halts the loop at the next tick). The safe state itself
+(zero assistance) is the device's `enter_safe_state`, which the runtime calls after any abort.
 """
 
 from __future__ import annotations
@@ -40,7 +41,7 @@ class SafetyLimits(BaseModel):
 class SafetySupervisor:
     """Checks one tick's measurement and clips its command (see the module docstring)."""
 
-    __slots__ = ("_cap", "_delivered_cap", "_estop", "_lower", "_upper", "limits")
+    __slots__ = ("_cap", "_delivered_cap", "_lower", "_upper", "limits")
 
     def __init__(self, limits: SafetyLimits, workspace_m: np.ndarray) -> None:
         self.limits = limits
@@ -48,16 +49,9 @@ class SafetySupervisor:
         self._upper = (workspace_m[:, 1] - limits.workspace_margin_m).tolist()
         self._cap = limits.force_cap_n
         self._delivered_cap = limits.force_cap_n + limits.measured_force_margin_n
-        self._estop = ""
-
-    def request_stop(self, reason: str) -> None:
-        """Latch an e-stop; the next `check` raises `SafetyError("estop")`."""
-        self._estop = reason or "requested"
 
     def check(self, measurement: np.ndarray, command_n: np.ndarray) -> np.ndarray:
         """Raise `SafetyError` on a breach; return the command clipped to the cap (in place)."""
-        if self._estop:
-            raise SafetyError("estop", f"e-stop latched ({self._estop})")
         m = measurement.tolist()
         for k in range(3):
             if not self._lower[k] <= m[k] <= self._upper[k]:
@@ -66,19 +60,20 @@ class SafetySupervisor:
                     f"hand at {[round(v, 4) for v in m[:3]]} m, allowed {self._lower} .. "
                     f"{self._upper} m",
                 )
+        # Every test is written "not within": a NaN reading fails it and trips the supervisor.
         speed = math.sqrt(m[3] * m[3] + m[4] * m[4] + m[5] * m[5])
-        if speed > self.limits.speed_cap_m_s:
+        if not speed <= self.limits.speed_cap_m_s:
             raise SafetyError(
                 "speed_cap", f"hand speed {speed:.3f} m/s > {self.limits.speed_cap_m_s} m/s"
             )
-        delivered = max(abs(m[6]), abs(m[7]), abs(m[8]))
-        if delivered > self._delivered_cap:
-            raise SafetyError(
-                "force_cap", f"actuator force {delivered:.2f} N > {self._delivered_cap} N"
-            )
+        delivered = self._delivered_cap
+        if not (abs(m[6]) <= delivered and abs(m[7]) <= delivered and abs(m[8]) <= delivered):
+            raise SafetyError("force_cap", f"actuator force {m[6:9]} N beyond {delivered} N")
         cap = self._cap
         for k in range(3):
             value = command_n[k]
             if not -cap <= value <= cap:
+                if math.isnan(value):  # clipping would turn a controller fault into full force
+                    raise SafetyError("controller_fault", f"commanded force {command_n} N")
                 command_n[k] = cap if value > cap else -cap
         return command_n

@@ -167,12 +167,15 @@ def _initial_nodes(learned_state: Mapping[str, Any] | None) -> tuple[float, ...]
     if not learned_state:
         return (0.0,) * NODE_COUNT
     values = learned_state.get("stiffness_nodes_nm_per_rad")
-    if values is None or len(values) != NODE_COUNT:
+    try:
+        nodes = tuple(float(v) for v in values)
+    except (TypeError, ValueError):  # not a list of numbers (a hand-edited or corrupt history)
+        nodes = ()
+    if len(nodes) != NODE_COUNT:
         raise ConfigError(
-            f"learned_state.stiffness_nodes_nm_per_rad must hold {NODE_COUNT} values, "
+            f"learned_state.stiffness_nodes_nm_per_rad must hold {NODE_COUNT} numbers, "
             f"got {values!r}"
         )
-    nodes = tuple(float(v) for v in values)
     if not all(math.isfinite(k) for k in nodes):
         raise ConfigError(f"learned_state.stiffness_nodes_nm_per_rad must be finite, got {nodes}")
     return nodes

@@ -119,6 +119,12 @@ def test_malformed_commands_are_rejected_counted_and_harmless(station):
     bad = wait_for(lambda: listener.results.get("t-bad"), 30, "the refused trial's result")
     assert bad.status == "aborted" and bad.abort_reason.startswith("invalid_command")
     assert "impairment_a" in bad.abort_reason
+    corrupt = valid.model_copy(
+        update={"trial_id": "t-corrupt", "learned_state": {"stiffness_nodes_nm_per_rad": 5}}
+    )
+    assert _command(session, keys, encode(corrupt)).accepted
+    bad = wait_for(lambda: listener.results.get("t-corrupt"), 30, "the corrupt state's result")
+    assert bad.status == "aborted" and "stiffness_nodes_nm_per_rad" in bad.abort_reason
     assert "t-warp" not in listener.results
     # Still serving: a valid trial runs to completion.
     assert _command(session, keys, _start("t-ok", duration_s=5.0)).accepted

@@ -3,14 +3,17 @@
 from __future__ import annotations
 
 import itertools
+import math
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from devices.learners.rbf import adaptive_update, feedforward
 from devices.pneu_wrex.control import AdaptiveParams
 from devices.pneu_wrex.safety import SafetyLimits, SafetySupervisor
+from gym_core.errors import SafetyError
 
 _PARAMS = AdaptiveParams()
 coord = st.floats(-1.0, 1.0, allow_nan=False)
@@ -38,8 +41,21 @@ def test_with_finite_tau_and_zero_error_amplitudes_decay_monotonically(tau, seed
     assert all(b <= a_ + 1e-12 for a_, b in itertools.pairwise(norms))
 
 
-@given(st.lists(st.floats(-1e4, 1e4), min_size=3, max_size=3))
+@given(st.lists(st.floats(allow_nan=True, allow_infinity=True), min_size=3, max_size=3))
 def test_commands_leaving_the_supervisor_never_exceed_the_cap(command):
     supervisor = SafetySupervisor(SafetyLimits(force_cap_n=60.0), np.array([[-1, 1]] * 3, float))
-    out = supervisor.check(np.zeros(9), np.array(command))
-    assert np.abs(out).max() <= 60.0
+    try:
+        out = supervisor.check(np.zeros(9), np.array(command))
+    except SafetyError as err:  # a NaN is a controller fault: no force at all, not a clipped one
+        assert err.reason == "controller_fault" and any(math.isnan(c) for c in command)
+    else:
+        assert np.abs(out).max() <= 60.0
+
+
+@given(st.integers(0, 8))
+def test_a_nan_reading_trips_the_supervisor(channel):
+    supervisor = SafetySupervisor(SafetyLimits(force_cap_n=60.0), np.array([[-1, 1]] * 3, float))
+    measurement = np.zeros(9)
+    measurement[channel] = math.nan
+    with pytest.raises(SafetyError):
+        supervisor.check(measurement, np.zeros(3))
