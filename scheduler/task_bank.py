@@ -113,6 +113,11 @@ def _adapt(task: str, metric: str, p_ref: float, alpha: float, d_max: float) -> 
     )
 
 
+#: A Pneu-WREX trial is one whole protocol of seed 002 (devices/pneu_wrex/protocols.py): the
+#: spatial tracking's three repetitions over home and seven targets, the side to side's 20
+#: movements, both at the paper's 0.12 m/s.
+_PNEU_WREX_PROTOCOL_S = {"spatial_tracking": 185.6, "side_to_side": 105.8}
+
 #: Every station's tasks. P_ref choices (the paper leaves them to "pilot testing", §IV):
 #: * doorknob / faucet / jar, range of motion: a little (~8 %) above the success angle of the
 #:   station (1.2 / 1.0 / 0.25 rad), so a patient held at P_ref just clears the target about
@@ -140,7 +145,7 @@ DEFAULT_TASK_BANK: tuple[TaskSpec, ...] = (
             task=task,
             mode="aan_forgetting",
             test_mode="aan_forgetting",
-            trial_duration_s=30.0,
+            trial_duration_s=duration_s,
             performance_metric="rms_error_m",
             p_ref=0.02,
             alpha=-15.0,
@@ -151,7 +156,7 @@ DEFAULT_TASK_BANK: tuple[TaskSpec, ...] = (
             success_metric="rms_error_m",
             success_max=0.022,
         )
-        for task in ("spatial_tracking", "side_to_side")
+        for task, duration_s in _PNEU_WREX_PROTOCOL_S.items()
     ),
     TaskSpec(
         name="theradrive/tracking",

@@ -21,7 +21,8 @@ q = FM / 66 the Fugl-Meyer arm score as a fraction (0 = no movement, 1 = unimpai
   is the slacking seed 002 reports; when the robot forgets too, the load settles where both
   forgetting rates balance, so stronger patients carry more of it.
 * Motor noise: an Ornstein-Uhlenbeck force of standard deviation `noise_n` (1 - q), time
-  constant 0.1 s, from the generator of the patient state (explicit seed).
+  constant 0.1 s, from the generator of the patient state (explicit seed), added to the
+  saturated F_v: it is involuntary, so the capacity does not bound it.
 * Relaxed (the first five movements of "relaxed to active"): F_v = 0 and u relaxes to 0 with a
   0.2 s time constant.
 
@@ -82,7 +83,7 @@ class PatientParams(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid")
 
     fugl_meyer: float = Field(30.0, ge=0.0, le=_FM_MAX)
-    arm_weight_n: float = Field(40.0, ge=0.0, le=150.0)
+    arm_weight_n: float = Field(40.0, gt=0.0, le=150.0)  # assistance is a percentage of it
     arm_mass_kg: float = Field(2.0, gt=0.0, le=10.0)
     max_tone_n_per_m: float = Field(30.0, ge=0.0)  # tone at FM = 0, falls linearly to 0 at 66
     capacity_ratio: float = Field(1.5, ge=0.0)  # c: force capacity at FM = 66, in arm weights

@@ -25,15 +25,13 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from devices.base import Device, whole_substeps
 from devices.pneu_wrex.patient import ArmParams, passive_arm_force_n
+from devices.pneu_wrex.protocols import HOME_M
 from gym_core.errors import PhysicsError
 
 __all__ = ["MODEL_PATH", "PneuWrexSim", "PneuWrexSimParams"]
 
 #: The MJCF model of the orthosis and the patient's arm.
 MODEL_PATH = Path(__file__).with_name("pneu_wrex.xml")
-
-#: Start posture: the home position of the spatial-tracking protocol (shoulder frame, m).
-HOME_M = (-0.10, 0.30, -0.20)
 
 
 def _index(addresses: list[int]) -> slice | np.ndarray:
@@ -81,7 +79,7 @@ class PneuWrexSim(Device):
         self._human_force_n = np.zeros(3)
         self._safe = False
         #: Where `reset` puts the hand (shoulder frame, m); the driver sets a protocol's start.
-        self.start_m: tuple[float, float, float] = HOME_M
+        self.start_m: tuple[float, float, float] = HOME_M  # the protocols' home position
         self.set_arm(arm or ArmParams())
         self._configure_model()
         self.reset(rng=np.random.default_rng(0))

@@ -132,7 +132,6 @@ class _Program(TrialProgram):
         self._patient = patient
         self._pstate = initial_patient_state(seed)
         self._supervisor = SafetySupervisor(driver.safety, self._sim.workspace_m)
-        driver.supervisor = self._supervisor
         self._buf = np.zeros(14)
         # x_d, x_d', cycle time, segment per tick as one row: one copy into the buffer per tick
         self._reference = np.column_stack(
@@ -140,7 +139,15 @@ class _Program(TrialProgram):
         )
         self._row = np.zeros(len(CHANNELS))
         self._zero = np.zeros(3)
-        self._window_start = round(trajectory.movement_end_s[-3] / trajectory.period_s)
+        # The "final" metrics average the last two movements the trial finished (a trial cut
+        # short by its duration never reaches the protocol's last two).
+        ends = np.round(np.asarray(trajectory.movement_end_s) / trajectory.period_s).astype(int)
+        finished = ends[ends <= ticks]
+        self._window = (
+            (int(finished[-3]) if finished.size > 2 else 0, int(finished[-1]))
+            if finished.size >= 2
+            else None
+        )
         self._sums = [0.0] * 8  # e2, fz, |f|, human fz, n | window: fz, |ez|, n
         self._max_error = 0.0
 
@@ -185,7 +192,7 @@ class _Program(TrialProgram):
         sums[4] += 1.0
         if e2 > self._max_error:
             self._max_error = e2
-        if i >= self._window_start:
+        if self._window is not None and self._window[0] <= i < self._window[1]:
             sums[5] += fz
             sums[6] += abs(ez)
             sums[7] += 1.0
@@ -199,17 +206,18 @@ class _Program(TrialProgram):
         """Metrics of the trial so far and the updated learned state."""
         s = self._sums
         n, nw = max(s[4], 1.0), max(s[7], 1.0)
-        weight = max(self._patient.arm_weight_n, 1e-9)
+        weight = self._patient.arm_weight_n
         metrics = {
             "rms_error_m": math.sqrt(s[0] / n),
             "max_error_m": math.sqrt(self._max_error),
             "mean_assist_pct_arm_weight": 100.0 * s[1] / n / weight,
             "mean_force_magnitude_n": s[2] / n,
             "mean_human_vertical_n": s[3] / n,
-            "final_assist_pct_arm_weight": 100.0 * s[5] / nw / weight,
-            "final_vertical_error_m": s[6] / nw,
-            "completed_fraction": self._tick / max(self._ticks, 1),
+            "completed_fraction": self._tick / self._traj.ticks,  # of the whole protocol
         }
+        if self._window is not None and self._tick >= self._window[1]:
+            metrics["final_assist_pct_arm_weight"] = 100.0 * s[5] / nw / weight
+            metrics["final_vertical_error_m"] = s[6] / nw
         if self._params is not None and self._params.spatial:
             # Eq. 18-19 of seed 002 at the protocol's start point: what the dashboard shows.
             gains = effective_gains(self._params, self._params.grid.values(self._traj.pos_m[0]))
@@ -239,7 +247,6 @@ class PneuWrexDriver(StationDriver):
         self.sim = sim or PneuWrexSim()
         self.safety = safety or SafetyLimits(force_cap_n=self.sim.params.force_limit_n)
         self.controller_overrides = dict(controller_overrides or {})
-        self.supervisor: SafetySupervisor | None = None
         #: Vertical support (N) of a patient's first model, when the history has none.
         self.prior_support_n = prior_support_n
 

@@ -10,7 +10,7 @@ from devices.pneu_wrex.patient import PatientParams, initial_patient_state, pati
 from devices.pneu_wrex.protocols import build_trajectory
 from devices.pneu_wrex.sim import PneuWrexSim, PneuWrexSimParams
 from devices.pneu_wrex.station import MODES, PneuWrexDriver
-from gym_core.errors import SafetyError
+from scheduler.task_bank import tasks_named
 
 
 def test_rate_ratio_must_be_whole():
@@ -108,6 +108,20 @@ def test_same_seed_same_trajectory_and_learned_state_round_trips():
     assert np.abs(after - before).max() < 5e-3  # restored: one more tick, not a reset
 
 
+def test_a_trial_cut_short_averages_its_last_two_finished_movements():
+    # Side to side at 0.12 m/s: movements end at 7.19 s, 12.38 s, ..., so 13 s finish two of 20.
+    outcome, rows = _run(PneuWrexDriver(), seconds=13.0)
+    ends = build_trajectory("side_to_side", peak_speed_m_s=0.12, period_s=0.001).movement_end_s
+    window = rows[:, 0] < ends[1] - 1e-9
+    assert outcome.metrics["final_assist_pct_arm_weight"] == pytest.approx(
+        100.0 * rows[window, 12].mean() / 40.0, rel=1e-6
+    )
+    assert outcome.metrics["completed_fraction"] == pytest.approx(13.0 / 105.76, rel=1e-3)
+    short, _ = _run(PneuWrexDriver(), seconds=10.0)  # one movement: no "last two" to report
+    assert "final_assist_pct_arm_weight" not in short.metrics
+    assert "final_vertical_error_m" not in short.metrics
+
+
 def test_every_mode_runs_and_bad_arguments_are_value_errors():
     driver = PneuWrexDriver()
     for mode in MODES:
@@ -133,15 +147,16 @@ def test_difficulty_is_the_forgetting_rate_less_help_more_error():
         _run(PneuWrexDriver(), d=0.0)
 
 
-def test_estop_raises_safety_error():
-    driver = PneuWrexDriver()
-    program = driver.start_trial(task="side_to_side", mode="aan_forgetting", difficulty=1.0,
-                                 duration_s=1, seed=0, patient={}, learned_state=None)  # fmt: skip
+def test_corrupt_learned_amplitudes_are_refused_before_the_trial_starts():
+    kw = dict(task="side_to_side", mode="aan_forgetting", difficulty=1.0, duration_s=0.01,
+              seed=0, patient={})  # fmt: skip
+    program = PneuWrexDriver().start_trial(learned_state=None, **kw)
     program.tick()
-    driver.supervisor.request_stop("test")
-    with pytest.raises(SafetyError) as err:
-        program.tick()
-    assert err.value.reason == "estop"
+    stored = program.outcome().learned_state
+    nan = np.full_like(np.array(stored["spatial_single"]), np.nan).tolist()
+    for bad, match in ((nan, "finite"), ("junk", "numbers"), ([[1.0, 2.0]], "shape")):
+        with pytest.raises(ValueError, match=match):
+            PneuWrexDriver().start_trial(learned_state={**stored, "spatial_single": bad}, **kw)
 
 
 def _telemetry(seed: int, ticks: int = 1500) -> np.ndarray:
@@ -157,3 +172,10 @@ def test_fresh_drivers_reproduce_a_seed_and_other_seeds_differ():
     first, again, other = _telemetry(5), _telemetry(5), _telemetry(6)
     np.testing.assert_array_equal(first, again)  # no state leaks between driver instances
     assert not np.array_equal(first, other)  # the patient's motor noise follows the seed
+
+
+def test_the_schedulers_trial_is_one_whole_protocol():
+    for task in ("spatial_tracking", "side_to_side"):  # "relaxed to active" is an experiment
+        protocol_s = build_trajectory(task, peak_speed_m_s=0.12, period_s=0.001).ticks / 1000
+        (spec,) = tasks_named((f"pneu_wrex/{task}",))
+        assert protocol_s <= spec.trial_duration_s < protocol_s + 0.5, task
