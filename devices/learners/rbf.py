@@ -128,9 +128,14 @@ class TimeGrid:
     """Gaussians at `count` instants evenly spaced over [0, period_s] (eq. 9 of seed 001).
 
     `overlap` is alpha of eq. 10 of seed 001 (0 <= alpha <= 0.5): strictly within alpha T of an
-    end of
-    the cycle each Gaussian is added to its copy one period away, so the first and the last
-    amplitudes blend across the cycle boundary. Times are taken modulo the period.
+    end of the cycle each Gaussian is added to its copy one period away, so the first and the
+    last amplitudes blend across the cycle boundary. Times are taken modulo the period.
+
+    Seed 001's "49 equally spaced points in the time interval [0, 5 s]" puts a centre at 0 and
+    one at T, which eq. 10 turns into the same Gaussian twice over: at the boundary g^T g is
+    1.56-1.75 times its mid-cycle value (sigma 1-0.75 of the spacing), so a load is learnt
+    that much faster there, and one amplitude of the pair is redundant. We keep the paper's
+    grid.
     """
 
     __slots__ = ("centres_s", "n_basis", "overlap", "period_s", "sigma_s")

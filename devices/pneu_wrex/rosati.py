@@ -296,7 +296,9 @@ def _parameters() -> dict:
         "cartesian_grid": {"value": "7 x 7, x 0..0.25 m, y -0.125..0.125 m, spacing 4.17 cm",
                            "reason": "unstated; spans the path, which runs along the middle row"},
         "time_grid": {"value": f"49 points on [0, 5] s, overlap alpha = {_TIME_OVERLAP}",
-                      "reason": "seed 001 (49 points); overlap unstated"},
+                      "reason": "seed 001 (49 points on [0, 5 s], both ends: eq. 10 makes the "
+                                "first and last one Gaussian, g^T g 1.6-1.75x at the boundary); "
+                                "overlap unstated"},
         "initial_state": {"value": "mass at rest at (0, 0), amplitudes zero", "reason": "unstated"},
         "integration": {"value": "1 ms, exact for the force held over the period",
                         "reason": "unstated; a point mass is what seed 001 simulates"},
