@@ -142,7 +142,7 @@ class TheradriveTrialProgram(TrialProgram):
                 f"(setting {device.params.limiter.torque_limit_nm:.1f} N·m) at "
                 f"t = {device.time_s:.3f} s",
             )
-        if abs(self._velocity) > self._velocity_limit:
+        if not abs(self._velocity) <= self._velocity_limit:  # a NaN encoder reading fails too
             self._abort()
             raise SafetyError(
                 "velocity_limit",
