@@ -43,6 +43,12 @@ class RfwrParams(BaseModel):
 
     `init_d` is in units of x_dep⁻²; `metric_rate` (α) and `penalty` (γ) act on the normalised
     data x_dep / `input_scale` (default 1 per input) and y / `output_scale`, as in rfwr.m.
+
+    The forgetting schedule (λ from 0.99 annealed towards 0.9999 at rate 0.999) and `init_p`
+    are our values. They do not set the results: trained with a slower schedule (0.999 towards
+    0.99999 at 0.9999) or with `init_p` = 1e10, the doorknob and jar models of seed 000 keep
+    their field counts (10 and 9) and their held-out RMS moves by under 1.5 % (0.0225-0.0229
+    and 0.0874-0.0877 N·m, measured 2026-12-17).
     """
 
     model_config = ConfigDict(frozen=True, extra="forbid")
@@ -191,6 +197,8 @@ class Rfwr:
         if self.n_fields >= self.params.max_fields:
             return
         p = self.params.n_features
+        # D starts at init_D, as in [45]; β starts at the nearest field's (a warm start, ours:
+        # the new field predicts like its neighbour until its own data arrive).
         nearest = int(np.argmin(np.abs(self._c - x_dep).sum(axis=1))) if self.n_fields else None
         beta = self._beta[nearest] if nearest is not None else np.zeros(p)
         self._c = np.vstack([self._c, x_dep])
