@@ -2,7 +2,8 @@
 
 `run_pneu_wrex_experiment` drives the MuJoCo station (`PneuWrexDriver`) through the side-to-side
 and spatial-tracking protocols for a cohort of simulated patients; `run_rosati_experiment`
-(in `devices.pneu_wrex.rosati`) runs seed 001's 1 kg point-mass study.
+(in `devices.pneu_wrex.rosati`) runs seed 001's 1 kg point-mass study. Every trial's seed (patient
+noise) is the experiment's `seed` plus a fixed offset per run, so `seed` reproduces or varies all.
 """
 
 from __future__ import annotations
@@ -13,7 +14,9 @@ from pathlib import Path
 
 import numpy as np
 
+from devices.base import TrialProgram
 from devices.pneu_wrex.control import AdaptiveParams, SpatialBasis, effective_gains
+from devices.pneu_wrex.protocols import build_trajectory
 from devices.pneu_wrex.rosati import run_rosati_experiment
 from devices.pneu_wrex.station import PneuWrexDriver
 from gym_core.errors import SafetyError
@@ -28,7 +31,12 @@ _PAPER_UPSILON_BASIS = SpatialBasis(sigma_m=0.10)
 _COHORT_FM = (10.0, 22.0, 35.0, 48.0, 60.0)
 _FIG5_FM = (16.0, 53.0)
 _HANDOVER_S = 10.0
-_ZERO_START_SEEDS = tuple(range(400, 408))
+_ZERO_START_RUNS = 8
+#: Zero-start take-over without forgetting: a slower handover than `_HANDOVER_S`, because at
+#: 10 s the stated grid's slow learning still drops an FM 10 arm to the workspace floor on
+#: some seeds (1 of 4 measured), which `zero_start_fm10_vertical_error_cm` already reports.
+_TAKEOVER_HANDOVER_S = 20.0
+_TAKEOVER_TRIALS = 2
 
 
 def _trial(
@@ -39,12 +47,18 @@ def _trial(
         patient={"fugl_meyer": fm, "arm_weight_n": weight, **(patient_extra or {})},
         learned_state=None,
     )  # fmt: skip
+    rows = _run(program, keep_rows)
+    return program.outcome().metrics, rows
+
+
+def _run(program: TrialProgram, keep_rows: bool) -> np.ndarray:
+    """Tick the program to its end; every tenth telemetry row if `keep_rows` (100 Hz)."""
     rows = []
     while not program.done:
         row = program.tick()
         if keep_rows and program._tick % 10 == 0:
             rows.append(row.copy())
-    return program.outcome().metrics, np.array(rows)
+    return np.array(rows)
 
 
 def _gains_metrics() -> dict:
@@ -97,19 +111,19 @@ def _gains_metrics() -> dict:
     }  # fmt: skip
 
 
-def _cohort(driver, rng, progress, out_dir):
+def _cohort(driver, rng, seed, progress):
     weights = np.round(rng.normal(40.0, 3.0, len(_COHORT_FM)), 1)
     results = {"forgetting": [], "no_forgetting": []}
     for i, (fm, w) in enumerate(zip(_COHORT_FM, weights, strict=True)):
         for key, mode in (("forgetting", "aan_forgetting"), ("no_forgetting", "aan_no_forgetting")):
-            metrics, _ = _trial(driver, "side_to_side", mode, fm, float(w), seed=100 + i)
+            metrics, _ = _trial(driver, "side_to_side", mode, fm, float(w), seed=seed + 100 + i)
             results[key].append(metrics)
         if progress:
             progress("pneu-wrex: side-to-side cohort", 0.6 * (i + 1) / len(_COHORT_FM))
     return weights, results
 
 
-def _paper_upsilon_cohort(weights: np.ndarray, progress) -> tuple[np.ndarray, np.ndarray]:
+def _paper_upsilon_cohort(weights: np.ndarray, seed: int, progress) -> tuple[np.ndarray, ...]:
     """The forgetting cohort again on a grid whose upsilon is the paper's (sigma = spacing).
 
     The stated grid (10 cm, sigma 7.62 cm) gives upsilon 2.51, the printed 5.45 needs sigma equal
@@ -119,7 +133,9 @@ def _paper_upsilon_cohort(weights: np.ndarray, progress) -> tuple[np.ndarray, np
     driver = PneuWrexDriver(controller_overrides={"basis": _PAPER_UPSILON_BASIS})
     errors, assists = [], []
     for i, (fm, w) in enumerate(zip(_COHORT_FM, weights, strict=True)):
-        metrics, _ = _trial(driver, "side_to_side", "aan_forgetting", fm, float(w), seed=100 + i)
+        metrics, _ = _trial(
+            driver, "side_to_side", "aan_forgetting", fm, float(w), seed=seed + 100 + i
+        )
         errors.append(metrics["final_vertical_error_m"] * 100.0)
         assists.append(metrics["final_assist_pct_arm_weight"])
         if progress:
@@ -127,11 +143,11 @@ def _paper_upsilon_cohort(weights: np.ndarray, progress) -> tuple[np.ndarray, np
     return np.array(errors), np.array(assists)
 
 
-def _zero_start(progress) -> dict:
+def _zero_start(seed: int, progress) -> dict:
     """The paper's start from zero amplitudes, FM 10, on the stated and the paper-upsilon grid.
 
     The 40 N arm is handed over in 10 s (a therapist letting go), side-to-side with forgetting,
-    one trial per seed of `_ZERO_START_SEEDS` (patient noise): how many ended in a safety stop,
+    `_ZERO_START_RUNS` trials of patient noise (seeds from `seed`): how many ended in a safety stop,
     and the final vertical error (cm) of the others.
     """
     grids = {"stated_grid": SpatialBasis(), "paper_upsilon_grid": _PAPER_UPSILON_BASIS}
@@ -139,10 +155,10 @@ def _zero_start(progress) -> dict:
     for k, (name, basis) in enumerate(grids.items()):
         driver = PneuWrexDriver(controller_overrides={"basis": basis}, prior_support_n=0.0)
         stops, errors = [], []
-        for seed in _ZERO_START_SEEDS:
+        for run in range(_ZERO_START_RUNS):
             try:
                 metrics, _ = _trial(
-                    driver, "side_to_side", "aan_forgetting", _COHORT_FM[0], 40.0, seed,
+                    driver, "side_to_side", "aan_forgetting", _COHORT_FM[0], 40.0, seed + 400 + run,
                     patient_extra={"handover_s": _HANDOVER_S},
                 )  # fmt: skip
                 errors.append(round(metrics["final_vertical_error_m"] * 100.0, 2))
@@ -151,8 +167,81 @@ def _zero_start(progress) -> dict:
         out[name] = {"safety_stops": len(stops), "stop_reasons": sorted(set(stops)),
                      "final_error_cm_of_the_others": errors}  # fmt: skip
         if progress:
-            progress("pneu-wrex: start from zero amplitudes", 0.85 + 0.05 * (k + 1))
+            progress("pneu-wrex: start from zero amplitudes", 0.82 + 0.04 * (k + 1))
     return out
+
+
+def _takeover(weights: np.ndarray, seed: int, progress) -> dict:
+    """The always-active cohort without forgetting from zero amplitudes: the paper's take-over.
+
+    Per patient, `_TAKEOVER_TRIALS` consecutive side-to-side trials, each starting from the
+    amplitudes the last one learned (as sessions do); the first hands the arm over in
+    `_TAKEOVER_HANDOVER_S`, later ones find it in the cuff. Per movement: the robot's and the
+    patient's mean vertical force; per trial: the Fig. 6 window (the last two movements).
+    """
+    driver = PneuWrexDriver(prior_support_n=0.0)
+    ends = build_trajectory("side_to_side", period_s=driver.sim.control_period_s).movement_end_s
+    first_s = 2.0 * ends[0] - ends[1]  # the movements are equal: the first follows the lead-in
+    out = {}
+    for i, (fm, w) in enumerate(zip(_COHORT_FM, weights, strict=True)):
+        learned, robot, patient, finals, stop = None, [], [], [], None
+        for k in range(_TAKEOVER_TRIALS):
+            program = driver.start_trial(
+                task="side_to_side", mode="aan_no_forgetting", difficulty=1.0, duration_s=1e4,
+                seed=seed + 500 + 10 * k + i, learned_state=learned,
+                patient={"fugl_meyer": fm, "arm_weight_n": float(w),
+                         "handover_s": _TAKEOVER_HANDOVER_S if k == 0 else 0.0},
+            )  # fmt: skip
+            try:
+                rows = _run(program, keep_rows=True)
+            except SafetyError as err:
+                t_s = program._tick * driver.sim.control_period_s
+                stop = f"{err.reason} in trial {k + 1} at t = {t_s:.1f} s"
+                break
+            outcome = program.outcome()
+            learned = outcome.learned_state
+            finals.append(round(outcome.metrics["final_assist_pct_arm_weight"], 1))
+            moving = rows[rows[:, 0] > first_s]
+            movement = np.searchsorted(ends, moving[:, 0])
+            count = np.bincount(movement)
+            for column, sink, scale in ((12, robot, 100.0 / w), (13, patient, 1.0)):
+                means = np.bincount(movement, moving[:, column]) / count * scale
+                sink.extend(np.round(means, 1).tolist())
+        out[f"fm_{fm:g}"] = {"arm_weight_n": float(w), "final_pct_per_trial": finals,
+                             "safety_stop": stop,
+                             "assist_pct_per_movement": robot,
+                             "patient_vertical_n_per_movement": patient}  # fmt: skip
+        if progress:
+            progress("pneu-wrex: take-over from zero", 0.9 + 0.05 * (i + 1) / len(weights))
+    return out
+
+
+def _takeover_metrics(takeover: dict) -> dict:
+    """The take-over run beside the paper's claims: the final level and the curves behind it."""
+    per_trial = {k: v["final_pct_per_trial"] for k, v in takeover.items()}
+    finals = {k: v[-1] if len(v) == _TAKEOVER_TRIALS else None for k, v in per_trial.items()}
+    return {
+        "assist_no_forgetting_zero_start_pct_arm_weight": {
+            "value": finals, "paper": "about 100 % whatever the impairment (Fig. 6)",
+            "note": "always-active side-to-side without forgetting from zero amplitudes (the "
+            f"paper's start), the cohort's patients, {_TAKEOVER_TRIALS} consecutive 20-movement "
+            "trials carrying the learned amplitudes; the last two movements of the last trial. "
+            f"Per trial: {per_trial} (the milder the patient, the more effort "
+            "there is left to slack off, the longer the take-over). Above 100 %: the robot also "
+            "carries the arm's tone, 30 (1 - q) N/m towards a rest 10 cm below the targets, "
+            "6 % of the weight at FM 10, under 1 % at FM 60. Any stop is in "
+            "no_forgetting_zero_start_takeover",
+        },
+        "no_forgetting_zero_start_takeover": {
+            "value": takeover,
+            "paper": "without forgetting 'the output force slowly increased to a level "
+            "equivalent to ... when the subjects relaxed their arms': the robot 'took over'",
+            "note": "per movement (both trials in a row): the robot's mean vertical force (% arm "
+            "weight) and the patient's mean vertical voluntary force (N); the first trial hands "
+            f"the weight over in {_TAKEOVER_HANDOVER_S:g} s. What the patient stops lifting, the "
+            "robot picks up: after the handover their sum stays at the weight plus tone",
+        },
+    }  # fmt: skip
 
 
 def _linear_fit(x: np.ndarray, y: np.ndarray) -> tuple[float, float, float]:
@@ -171,14 +260,14 @@ def run_pneu_wrex_experiment(out_dir: Path, *, seed: int = 0, progress: Progress
     rng = np.random.default_rng(seed)
     driver = PneuWrexDriver()
     metrics = _gains_metrics()
-    weights, cohort = _cohort(driver, rng, progress, out_dir)
+    weights, cohort = _cohort(driver, rng, seed, progress)
     fm = np.array(_COHORT_FM)
     assist_f = np.array([m["final_assist_pct_arm_weight"] for m in cohort["forgetting"]])
     assist_n = np.array([m["final_assist_pct_arm_weight"] for m in cohort["no_forgetting"]])
     err_f = np.array([m["final_vertical_error_m"] for m in cohort["forgetting"]]) * 100
     err_n = np.array([m["final_vertical_error_m"] for m in cohort["no_forgetting"]]) * 100
     slope, _intercept, r2 = _linear_fit(fm, assist_f)
-    err_wide, assist_wide = _paper_upsilon_cohort(weights, progress)
+    err_wide, assist_wide = _paper_upsilon_cohort(weights, seed, progress)
     wide_upsilon = effective_gains(
         AdaptiveParams(), _PAPER_UPSILON_BASIS.build().values(_INTERIOR_NODE_M)
     ).upsilon
@@ -190,21 +279,26 @@ def run_pneu_wrex_experiment(out_dir: Path, *, seed: int = 0, progress: Progress
                              keep_rows=True)  # fmt: skip
             relaxed[(fm_r, mode)] = rows
         if progress:
-            progress("pneu-wrex: relaxed to active", 0.7 + 0.15 * (j + 1) / len(_FIG5_FM))
+            progress("pneu-wrex: relaxed to active", 0.7 + 0.12 * (j + 1) / len(_FIG5_FM))
     drops = {f"fm_{int(k[0])}_{k[1]}": _relaxed_drop(v) for k, v in relaxed.items()}
     relaxed_err = {f"fm_{int(k[0])}_{k[1]}": _relaxed_error_cm(v) for k, v in relaxed.items()}
     spatial = {}
     for mode in ("aan_forgetting", "aan_no_forgetting", "backdrive"):
         spatial[mode] = _trial(driver, "spatial_tracking", mode, 53.0, 40.0, seed + 300,
                                duration_s=64.5, keep_rows=True)  # fmt: skip
-    zero_start = _zero_start(progress)
+    zero_start = _zero_start(seed, progress)
+    takeover = _takeover(weights, seed, progress)
     if progress:
         progress("pneu-wrex: plots", 0.95)
     metrics.update({
         "assist_no_forgetting_pct_arm_weight": {
             "value": assist_n.tolist(), "paper": "about 100 % whatever the impairment",
-            "note": f"last two movements of always-active side-to-side, FM = {list(_COHORT_FM)}",
+            "note": f"last two movements of always-active side-to-side, FM = {list(_COHORT_FM)}. "
+            "Starts from the station's 40 N uniform support model (what a clinic session does), so "
+            "the robot carries the arm from t = 0 and this alone does not show slacking: see "
+            "assist_no_forgetting_zero_start_pct_arm_weight for the paper's start from zero",
         },
+        **_takeover_metrics(takeover),
         "assist_forgetting_pct_arm_weight": {
             "value": assist_f.tolist(), "paper": "falls linearly with FM (Fig. 6)", "note": "",
         },
@@ -241,7 +335,7 @@ def run_pneu_wrex_experiment(out_dir: Path, *, seed: int = 0, progress: Progress
             "value": zero_start, "paper": "the always-active runs start from zero amplitudes",
             "note": "why our first sessions start from a 40 N support model instead: FM 10, "
             f"side-to-side with forgetting from zero amplitudes, the arm handed over in "
-            f"{_HANDOVER_S:g} s, {len(_ZERO_START_SEEDS)} seeds of patient noise. On the stated "
+            f"{_HANDOVER_S:g} s, {_ZERO_START_RUNS} seeds of patient noise. On the stated "
             "grid the model often learns too slowly to catch the arm (a safety stop at the "
             "workspace floor), on the paper's upsilon it catches it every time. Dropped at "
             "once (no handover), the arm trips the 1 m/s speed cap on both grids",
@@ -256,6 +350,7 @@ def run_pneu_wrex_experiment(out_dir: Path, *, seed: int = 0, progress: Progress
         },
     })  # fmt: skip
     plots.plot_pneu_wrex(out_dir, fm, assist_f, assist_n, err_f, err_n, relaxed, spatial)
+    plots.plot_takeover(out_dir, takeover, _TAKEOVER_TRIALS)
     report = {
         "experiment": "pneu-wrex",
         "seed": seed,
@@ -293,6 +388,13 @@ def _parameters(weights: np.ndarray) -> dict:
                         "2000 N/m: delta = 6 gives 2359 N/m with the paper's upsilon"},
         "grid": {"value": "8 x 5 x 3, 10 cm, sigma 7.62 cm, x -0.45..0.25, y 0.10..0.50, "
                  "z -0.35..-0.15 m", "reason": "seed 002; extent chosen to contain the targets"},
+        "zero_start_takeover": {"value": f"{_TAKEOVER_TRIALS} consecutive trials, weight handed "
+                                f"over in {_TAKEOVER_HANDOVER_S:g} s in the first",
+                                "reason": "one trial leaves the mildest patient (FM 60) at 88 %, "
+                                "still rising 1-2 % per movement; at a 10 s handover the stated "
+                                "grid dropped an FM 10 arm to the workspace floor on 1 of 4 seeds "
+                                "(0 of 6 at 20 s), and the take-over curve barely depends on it "
+                                "(FM 60, last movement of one trial: 90 % at 10 s, 89 % at 20 s)"},
         "initial_state": {"value": "uniform 40 N vertical support model",
                           "reason": "the paper starts from zero amplitudes; so we tried: with "
                           "the stated grid (upsilon 2.51, g_I 112 N/(m s), half the paper's 236) "

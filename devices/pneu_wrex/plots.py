@@ -10,7 +10,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-__all__ = ["plot_period_two", "plot_pneu_wrex", "plot_rosati"]
+__all__ = ["plot_period_two", "plot_pneu_wrex", "plot_rosati", "plot_takeover"]
 
 
 def plot_pneu_wrex(out_dir: Path, fm, assist_f, assist_n, err_f, err_n, relaxed, spatial) -> None:
@@ -49,6 +49,33 @@ def plot_pneu_wrex(out_dir: Path, fm, assist_f, assist_n, err_f, err_n, relaxed,
         ax.set_aspect("equal")
     axes[0].set_ylabel("z (m)")
     fig.savefig(Path(out_dir) / "fig4_spatial_tracking.png", dpi=100)
+    plt.close(fig)
+
+
+def plot_takeover(out_dir: Path, takeover: dict, trials: int) -> None:
+    """Seed 002's take-over without forgetting: robot and patient vertical force per movement.
+
+    `takeover` maps "fm_<score>" to per-movement curves of consecutive trials (the report's
+    no_forgetting_zero_start_takeover); dotted lines separate the `trials`.
+    """
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
+    for name, run in takeover.items():
+        assist = run["assist_pct_per_movement"]
+        movements = np.arange(1, len(assist) + 1)
+        top.plot(movements, assist, ".-", lw=1, label=name.replace("fm_", "FM "))
+        bottom.plot(movements, run["patient_vertical_n_per_movement"], ".-", lw=1)
+    length = max(len(run["assist_pct_per_movement"]) for run in takeover.values())
+    for ax in (top, bottom):
+        for k in range(1, trials):
+            ax.axvline(k * length / trials + 0.5, color="0.5", ls=":")
+    top.axhline(100.0, color="k", ls="--", lw=1)
+    top.set_ylabel("robot vertical force (% arm weight)")
+    top.set_title("no forgetting, from zero amplitudes: the robot takes over")
+    top.legend(fontsize=8)
+    bottom.set_ylabel("patient vertical force (N)")
+    bottom.set_xlabel("movement (consecutive trials)")
+    fig.tight_layout()
+    fig.savefig(Path(out_dir) / "fig6b_takeover_no_forgetting.png", dpi=100)
     plt.close(fig)
 
 

@@ -8,14 +8,15 @@ the reason, never a wider margin.
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from devices.pneu_wrex.experiments import run_pneu_wrex_experiment
 
-# The module fixture runs the whole experiment (about 2.5 min of CPU, several minutes of
+# The module fixture runs the whole experiment (about 6.5 min of CPU, up to twice that of
 # wall clock on a loaded 2-core machine); the repository default of 300 s per test is
 # for ordinary tests.
-pytestmark = [pytest.mark.reproduction, pytest.mark.timeout(900)]
+pytestmark = [pytest.mark.reproduction, pytest.mark.timeout(1200)]
 
 
 @pytest.fixture(scope="module")
@@ -44,9 +45,48 @@ def test_the_stated_grid_gives_the_papers_upsilon(metrics):
 
 def test_without_forgetting_the_robot_carries_the_arm(metrics):
     # paper: "nearly 100 %" whatever the impairment; +-10 % of arm weight covers the motor noise
-    # and the averaging window (the last two movements) of a single simulated trial
+    # and the averaging window (the last two movements) of a single simulated trial. This run
+    # starts from the station's 40 N support model, so it holds from t = 0 with or without
+    # slacking; the take-over itself is the next test
     for value in metrics["assist_no_forgetting_pct_arm_weight"]["value"]:
         assert 90.0 <= value <= 110.0
+
+
+def test_without_forgetting_from_zero_the_robot_takes_over_as_the_patient_slacks(metrics):
+    """From zero amplitudes the robot's share rises while the patient's effort decays to ~0.
+
+    Two consecutive trials per cohort patient (FM 10-60), the first handing the weight over in
+    20 s (movements 1-4). Tolerances, from the default-seed run (per-movement means):
+
+    * the rise: 5-movement block means of the robot's force never fall by more than 1 % of arm
+      weight (measured: at worst -0.2 %, FM 10's plateau; elsewhere they rise 1-45 % a block);
+    * the slacking: the patient's force in the last movement is under 10 % of its peak
+      (measured 0.1-0.6 N against peaks of 9-26 N, at most 2.2 %);
+    * the take-over is a hand-off of one load: from movement 5 (the weight in full) robot plus
+      patient stays within 3 % of its mean (measured within 0.6 %) while the patient's part
+      falls from over 10 % of it (measured 17-62 %, the weakest least) to under 3 % (measured
+      at most 1.5 %);
+    * the end: the paper's "nearly 100 %" (Fig. 6 window, last two movements of the last trial)
+      as 95-110 %: the robot carries the weight plus the arm's tone (0.7-6 % of the weight, FM
+      60 to 10, see the report note), less the patient's residual effort (at most 1.6 %);
+      measured 99.1-106.5 %, and 88-106 % after one trial, hence the second.
+    """
+    runs = metrics["no_forgetting_zero_start_takeover"]["value"]
+    finals = metrics["assist_no_forgetting_zero_start_pct_arm_weight"]["value"]
+    assert len(runs) == 5
+    for name, run in runs.items():
+        assert run["safety_stop"] is None, name
+        assist = np.array(run["assist_pct_per_movement"])
+        patient = np.array(run["patient_vertical_n_per_movement"])
+        assert len(assist) == len(patient) == 40, name
+        blocks = assist.reshape(-1, 5).mean(axis=1)
+        assert np.diff(blocks).min() > -1.0, name
+        assert patient[-1] < 0.1 * patient.max(), name
+        load = assist[4:] * run["arm_weight_n"] / 100.0 + patient[4:]
+        assert np.abs(load / load.mean() - 1.0).max() < 0.03, name
+        share = patient[4:] / load
+        assert share[0] > 0.1 and share[-1] < 0.03, name
+        assert 95.0 <= finals[name] <= 110.0, name
 
 
 def test_with_forgetting_assistance_falls_linearly_with_ability(metrics):
