@@ -7,11 +7,14 @@ eq. 14 bookkeeping which trials count as tests (`metrics["test"]`).
 `difficulty` is Diff of eq. 6 of seed 000: β_k × Diff for the rotary tools, the doorbell's
 force threshold 15 N × Diff.
 `learned_state`: ``{"trials": {task: n}, "difficulty": {task: D}, "performance": {task: P}}``
-per patient (trials practised drive the simulated patient's learning; the scheduler keeps D of
-eq. 15). The RFWR task models and f1/f2 are device knowledge, learned offline once and cached in
+per patient (trials practised drive the simulated patient's learning; D and P are those of the
+last practice trial, for display: the scheduler keeps D of eq. 15), checked by `LearnedState`.
+The RFWR task models and f1/f2 are device knowledge, learned offline once and cached in
 `learned_models.json` (training takes longer than a constructor should; see `identification`).
 The tool change runs at the start of a trial whose tool is not mounted, inside the trial's
-ticks; a failed change ends the trial unsuccessfully with `tool_change_failed` = 1.
+ticks; a failed change aborts the trial (`SafetyError("tool_change_failed", ...)` from `tick`).
+A trial is refused (`SafetyError` from `start_trial`, reason "therapist_estop" or
+"patient_estop") while an e-stop button is pressed: the button must be released first.
 `wall_clock` feeds the loop watchdog of `safety` (a stalled computer): `time.perf_counter`
 in real time; fast mode (trials run unpaced, as the reproduction does) passes the simulated
 clock, since there is no real-time loop to watch and a loaded machine must not abort a trial.
@@ -24,10 +27,10 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Mapping
-from typing import Any
+from typing import Annotated, Any
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, FiniteFloat, ValidationError
 
 from devices.adapt_wrist.admittance import AdmittanceParams
 from devices.adapt_wrist.identification import LearnedModels, load_models
@@ -38,9 +41,16 @@ from devices.adapt_wrist.safety import SafetyParams
 from devices.adapt_wrist.sim import RACK, AdaptWristSim
 from devices.adapt_wrist.toolchange import ToolChange, planned_duration_s
 from devices.base import StationDriver, require_choice
-from gym_core.errors import ConfigError
+from gym_core.errors import ConfigError, SafetyError
 
-__all__ = ["MODES", "TASKS", "AdaptWristDriver", "PatientInput", "ToolChangeFaults"]
+__all__ = [
+    "MODES",
+    "TASKS",
+    "AdaptWristDriver",
+    "LearnedState",
+    "PatientInput",
+    "ToolChangeFaults",
+]
 
 TASKS = ("doorknob", "jar", "doorbell", "faucet")
 #: End stops of each rotary tool (its mechanical design), where the virtual tool stops.
@@ -52,6 +62,18 @@ class PatientInput(PatientParams):
     """The `patient` mapping of a trial command; unknown keys are ignored (shared record)."""
 
     model_config = ConfigDict(frozen=True, extra="ignore")
+
+
+class LearnedState(BaseModel):
+    """The `learned_state` a trial starts from (module docstring); unknown keys are ignored."""
+
+    model_config = ConfigDict(frozen=True, extra="ignore")
+
+    # A bound keeps an absurd count (a JSON integer of any length) from overflowing the
+    # patient's skill curve; no record of one patient holds a million trials of one task.
+    trials: dict[str, Annotated[int, Field(ge=0, le=1_000_000)]] = Field(default_factory=dict)
+    difficulty: dict[str, Annotated[FiniteFloat, Field(gt=0.0)]] = Field(default_factory=dict)
+    performance: dict[str, FiniteFloat] = Field(default_factory=dict)
 
 
 class ToolChangeFaults(BaseModel):
@@ -116,7 +138,10 @@ class AdaptWristDriver(StationDriver):
 
     def min_duration_s(self, task: str) -> float:
         """Shortest `duration_s` that fits the tool change and the four phases."""
-        return planned_duration_s(self._device.mounted, task) + sum(PHASE_S.values()) + 0.01
+        change_s = planned_duration_s(
+            self._device.mounted, task, valve_time_s=self._device.params.valve_time_s
+        )
+        return change_s + sum(PHASE_S.values()) + 0.01
 
     def start_trial(
         self,
@@ -129,7 +154,11 @@ class AdaptWristDriver(StationDriver):
         patient: Mapping[str, Any],
         learned_state: Mapping[str, Any] | None,
     ) -> AdaptTrialProgram:
-        """Reset the device (the mounted tool stays), plan the tool change, return the trial."""
+        """Reset the device (the mounted tool stays), plan the tool change, return the trial.
+
+        Raises `SafetyError` while an e-stop button is pressed, `ValueError` (`ConfigError`
+        for `patient` and `learned_state`) naming a bad argument.
+        """
         require_choice("task", task, TASKS)
         require_choice("mode", mode, MODES)
         if not (math.isfinite(difficulty) and difficulty > 0.0):
@@ -143,8 +172,12 @@ class AdaptWristDriver(StationDriver):
             params = PatientInput.model_validate(dict(patient))
         except ValidationError as error:
             raise ConfigError(f"patient: {error}") from error
-        learned = dict(learned_state or {})
-        practice = int(learned.get("trials", {}).get(task, 0))
+        try:
+            learned = LearnedState.model_validate({} if learned_state is None else learned_state)
+        except ValidationError as error:
+            raise ConfigError(f"learned_state: {error}") from error
+        self._refuse_while_estop_pressed()
+        practice = learned.trials.get(task, 0)
         device_rng, hand_rng, fault_rng = (
             np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(3)
         )
@@ -167,10 +200,23 @@ class AdaptWristDriver(StationDriver):
                 update={"angle_range_rad": TOOL_RANGES_RAD.get(task, (-3.0, 3.0))}
             ),
             safety=self._safety,
-            learned_state=learned,
+            learned_state=learned.model_dump(),
             mode=mode,
             wall_clock=self._wall_clock,
         )
+
+    def _refuse_while_estop_pressed(self) -> None:
+        # The buttons latch in hardware (§II-C of seed 000): a trial must not quietly clear
+        # them by resetting the device, so it is refused until someone releases the button.
+        m = self._device.measure()
+        for reason, pressed, whose in (
+            ("therapist_estop", m[13], "the therapist's"),
+            ("patient_estop", m[14], "the patient's"),
+        ):
+            if pressed > 0.5:
+                raise SafetyError(
+                    reason, f"{whose} e-stop button is pressed: release it before the next trial"
+                )
 
     def _inject_faults(self, task: str, rng: np.random.Generator) -> None:
         faults, device, slot = self._faults, self._device, RACK.index(task)

@@ -230,11 +230,14 @@ class _Protocol:
             )
             self.cpu_s += time.process_time() - start
             self.ticks += ticks
-            self.learned = outcome.learned_state
             m = outcome.metrics
             failures[task] += int(not outcome.success)
-            if not test:
-                self.difficulty[task] = update_difficulty(diff, m["performance"], _SPECS[task])
+            # As the clinic does (gym_core.history, scheduler.adaptive): an aborted trial (a
+            # safety stop or a failed tool change) moves neither the learned state nor eq. 15.
+            if not aborted:
+                self.learned = outcome.learned_state
+                if not test:
+                    self.difficulty[task] = update_difficulty(diff, m["performance"], _SPECS[task])
             self.trials.append(
                 {
                     "block": name,
@@ -370,10 +373,14 @@ def _protocol_metrics(result: dict, run: _Protocol, period_s: float) -> dict:
             result["session1_final_difficulty"], None, "eq. 15 after 30 trials (Fig. 10c-e)"
         ),
         "tool_change_failures": _metric(
-            int(sum(t["tool_change_failed"] for t in run.trials)), 0, "over all trials"
+            int(sum(t["tool_change_failed"] for t in run.trials)),
+            0,
+            "over all trials (each one aborts its trial)",
         ),
         "safety_aborts": _metric(
-            sum(bool(t["aborted"]) for t in run.trials), 0, "trials stopped by surveillance"
+            sum(bool(t["aborted"]) and not t["tool_change_failed"] for t in run.trials),
+            0,
+            "trials stopped by surveillance",
         ),
         "practice_trials": _metric(
             sum(t["block"].startswith("session") for t in run.trials), 180, "plus 60 tests"

@@ -26,7 +26,7 @@ from devices.adapt_wrist.admittance import CurrentModels, f1_features
 from devices.adapt_wrist.karnopp import TaskModel
 from devices.adapt_wrist.motion import JointPidParams
 from devices.adapt_wrist.real_tools import REAL_TOOLS
-from devices.adapt_wrist.sim import AdaptWristSim
+from devices.adapt_wrist.sim import MODEL_PATH, AdaptWristSim, AdaptWristSimParams
 from devices.adapt_wrist.task_models import TRAINING, train_task_models
 from devices.learners.rfwr import Rfwr, RfwrParams, RfwrSnapshot
 
@@ -42,6 +42,14 @@ __all__ = [
 #: The cached models.
 MODEL_FILE = Path(__file__).with_name("learned_models.json")
 _VERSION = 2  # 2: RFWR metric learning as in rfwr.m (normalised rate, transient damping)
+#: f1's excitation: (amplitude rad, frequency Hz) of each sine, and the run's length.
+_MULTISINE = ((0.9, 0.35), (0.5, 0.9), (0.25, 1.9))
+_F1_RUN_S = 12.0
+#: f2's hand: 3 N·m · sin(0.25 π t^1.3), a sweep that slows and quickens, for 10 s.
+_F2_SWEEP = (3.0, 0.25, 1.3)
+_F2_RUN_S = 10.0
+_F1_RFWR = RfwrParams(n_features=4, n_dep=1, init_d=(4.0,))
+_F2_RFWR = RfwrParams(n_features=2, n_dep=1, init_d=(2.0,))
 
 
 class LearnedModels(NamedTuple):
@@ -53,11 +61,20 @@ class LearnedModels(NamedTuple):
 
 
 def fingerprint() -> str:
-    """Hash of every setting the models depend on."""
+    """Hash of every setting the models depend on (f1 and f2 are learned on the MJCF robot)."""
     settings = {
         "version": _VERSION,
         "tools": {k: v.model_dump() for k, v in REAL_TOOLS.items()},
         "training": {k: v.model_dump() for k, v in TRAINING.items()},
+        "mjcf_sha256": hashlib.sha256(MODEL_PATH.read_bytes()).hexdigest(),
+        "sim": AdaptWristSimParams().model_dump(),
+        "pid": JointPidParams().model_dump(),
+        "multisine": _MULTISINE,
+        "f1_run_s": _F1_RUN_S,
+        "f2_sweep": _F2_SWEEP,
+        "f2_run_s": _F2_RUN_S,
+        "f1_rfwr": _F1_RFWR.model_dump(),
+        "f2_rfwr": _F2_RFWR.model_dump(),
     }
     return hashlib.sha256(json.dumps(settings, sort_keys=True).encode()).hexdigest()[:16]
 
@@ -91,15 +108,16 @@ def _roll_run(sim: AdaptWristSim, seconds: float, reference, hand) -> np.ndarray
 
 
 def _multisine(t: float) -> tuple[float, float, float]:
-    parts = ((0.9, 0.35), (0.5, 0.9), (0.25, 1.9))
-    q = sum(a * math.sin(2 * math.pi * f * t) for a, f in parts)
-    v = sum(a * 2 * math.pi * f * math.cos(2 * math.pi * f * t) for a, f in parts)
-    acc = sum(-a * (2 * math.pi * f) ** 2 * math.sin(2 * math.pi * f * t) for a, f in parts)
+    q = sum(a * math.sin(2 * math.pi * f * t) for a, f in _MULTISINE)
+    v = sum(a * 2 * math.pi * f * math.cos(2 * math.pi * f * t) for a, f in _MULTISINE)
+    acc = sum(-a * (2 * math.pi * f) ** 2 * math.sin(2 * math.pi * f * t) for a, f in _MULTISINE)
     return q, v, acc
 
 
-def _fit(rows_dep: np.ndarray, features: np.ndarray, y: np.ndarray, init_d: float, rng) -> Rfwr:
-    learner = Rfwr(RfwrParams(n_features=features.shape[1], n_dep=1, init_d=(init_d,)))
+def _fit(
+    rows_dep: np.ndarray, features: np.ndarray, y: np.ndarray, params: RfwrParams, rng
+) -> Rfwr:
+    learner = Rfwr(params)
     for _ in range(2):
         for j in rng.permutation(y.size):
             learner.update(rows_dep[j : j + 1], features[j], y[j])
@@ -110,15 +128,19 @@ def learn_current_models(sim: AdaptWristSim, *, seed: int = 0) -> CurrentModels:
     """f1 from sinusoidal excitation, f2 from holding still against a twisting hand."""
     rng = np.random.default_rng([seed, 99])
     sim.reset(rng=rng)
-    motion = _roll_run(sim, 12.0, _multisine, lambda t: 0.0)
+    motion = _roll_run(sim, _F1_RUN_S, _multisine, lambda t: 0.0)
     f1_x = np.array([f1_features(*row[:3]) for row in motion])
-    f1 = _fit(motion[:, 1], f1_x, motion[:, 4], 4.0, rng)
+    f1 = _fit(motion[:, 1], f1_x, motion[:, 4], _F1_RFWR, rng)
     sim.reset(rng=rng)
+    amplitude, rate, power = _F2_SWEEP
     force = _roll_run(
-        sim, 10.0, lambda t: (0.0, 0.0, 0.0), lambda t: 3.0 * math.sin(0.25 * math.pi * t**1.3)
+        sim,
+        _F2_RUN_S,
+        lambda t: (0.0, 0.0, 0.0),
+        lambda t: amplitude * math.sin(rate * math.pi * t**power),
     )
     f2_x = np.column_stack([force[:, 3], np.ones(len(force))])
-    f2 = _fit(force[:, 3], f2_x, -force[:, 4], 2.0, rng)
+    f2 = _fit(force[:, 3], f2_x, -force[:, 4], _F2_RFWR, rng)
     return CurrentModels(f1.snapshot(), f2.snapshot())
 
 

@@ -8,8 +8,13 @@ The F/T sensor is tared over the ready phase (hands off). Success rules of §IV 
 doorknob turned past 1.2 rad, faucet past 1.0 rad, jar closed past 0.25 rad and opened back
 below 0.05 rad, doorbell pushed to its threshold 15 N × Diff (eq. 6 scales the rotary tools).
 Performance: range of motion (rad) for the rotary tasks, peak push force (N) for the doorbell.
-A failed tool change ends the trial unsuccessfully (`tool_change_failed` = 1) with the robot
-frozen clear of the rack; no tool is presented.
+A failed tool change aborts the trial: the robot is frozen clear of the rack, no tool is
+presented, and `tick` raises `SafetyError("tool_change_failed", ...)`, so the trial is filed
+as aborted (its performance of 0 says nothing about the patient and must not reach eq. 15);
+`outcome()` still reports `tool_change_failed` = 1.
+The learned state's per-task difficulty and performance are those of the last practice trial:
+a test trial runs at the test difficulty (Diff 1 in §IV), which says nothing about where the
+patient's practice stands.
 """
 
 from __future__ import annotations
@@ -151,6 +156,13 @@ class AdaptTrialProgram(TrialProgram):
         command = self._command
         if self._phase == "tool_change":
             command[:] = self._change.tick(m)
+            if self._change.failure:
+                self._change_failed = self._aborted = True
+                self._device.enter_safe_state()
+                raise SafetyError(
+                    "tool_change_failed",
+                    f"{self._change.failure} at t = {self._device.time_s:.3f} s",
+                )
             self._current[:] = command[:4]
             return 0.0, 0.0
         command[:] = 0.0
@@ -211,11 +223,6 @@ class AdaptTrialProgram(TrialProgram):
             self._change_s = self._phase_t
             if not self._change.done:
                 return
-            if self._change.failure:
-                self._change_failed = True
-                self._device.enter_safe_state()
-                self._phase = "done"
-                return
             self._hold = float(self._device.measure()[3])
             self._state = AdmittanceState(self._hold, 0.0)
             self._phase, self._phase_t = "ready", 0.0
@@ -251,8 +258,9 @@ class AdaptTrialProgram(TrialProgram):
             "difficulty": dict(self._learned.get("difficulty", {})),
             "performance": dict(self._learned.get("performance", {})),
         }
-        if not self._change_failed and self._phase == "done":
+        if self._phase == "done":
             learned["trials"][self.task] = learned["trials"].get(self.task, 0) + 1
-            learned["performance"][self.task] = float(performance)
-        learned["difficulty"][self.task] = self.difficulty
+            if self.mode != "test":
+                learned["performance"][self.task] = float(performance)
+                learned["difficulty"][self.task] = self.difficulty
         return TrialOutcome(metrics=metrics, learned_state=learned, success=success)

@@ -19,8 +19,11 @@ N·m Coulomb friction and 0.3 N·m·s/rad damping: hard to backdrive by hand. It
 linear: torque = 2 N·m/A · i · (1 − 0.15 (i/i_max)²) (so the current models f1, f2 of eq. 9-10
 have something to learn). Brakes are MuJoCo friction loss raised to the holding torque.
 Safety (§II-C): e-stops (`press_estop`) and the hardware watchdog (no `apply` for more than
-`watchdog_periods` control periods) freeze the robot at once: all brakes on, currents zeroed,
-latched until `reset`. `reset` returns to the presentation posture and keeps the mounted tool.
+`watchdog_periods` control periods) freeze the robot at once: all brakes on, currents zeroed.
+The watchdog's freeze is latched until `reset`; a pressed e-stop button stays pressed (and the
+robot frozen, through any `reset`) until `release_estop`, as a real mushroom button does.
+`reset` returns to the presentation posture and keeps the mounted tool. The tool changer's lock
+opened away from the rack drops the tool (`mounted` becomes None; it is in no slot).
 """
 
 from __future__ import annotations
@@ -49,6 +52,7 @@ _DOCK_TOLERANCE_M = 0.002
 _MAX_SPEED = 100.0
 _WRIST_COUNT_RAD = 2.0 * math.pi / 65536.0
 _COUNTS = np.array([1.0e-5, _WRIST_COUNT_RAD, _WRIST_COUNT_RAD, _WRIST_COUNT_RAD])
+_ESTOPS = ("therapist", "patient")
 
 
 class AdaptWristSimParams(BaseModel):
@@ -99,6 +103,8 @@ class AdaptWristSim(Device):
         self.rack: list[str | None] = list(RACK)
         self.mounted: str | None = None
         self._lock_fault = False
+        self._lock_stalled = False
+        self._estops = [False, False]
         self._measurement = np.zeros(16)
         self._command = np.zeros(9)
         self._rng = np.random.default_rng(0)
@@ -137,15 +143,19 @@ class AdaptWristSim(Device):
 
     # -- Device interface ---------------------------------------------------------------------
     def reset(self, *, rng: np.random.Generator) -> None:
-        """Presentation posture, brakes on all but the roll drive, latch cleared; tool kept."""
+        """Presentation posture, brakes on all but the roll drive, latch cleared; tool kept.
+
+        A pressed e-stop button is not released by `reset`: the robot stays frozen until
+        `release_estop` and the next `reset`.
+        """
         d = self._data
         mujoco.mj_resetData(self._model, d)
         d.qpos[self._qadr] = self.present_pose()
         self._rng = rng
         self._frozen = False
-        self._estops = [False, False]
         self._lock_cmd = self.mounted is not None
         self._valve_timer = 0.0
+        self._lock_stalled = False
         self._idle_periods = 0
         self._ft_fault: str | None = None
         self._encoder_fault = 0.0
@@ -155,6 +165,8 @@ class AdaptWristSim(Device):
         self._hand = np.zeros(2)
         self._set_tool_mass()
         self._brakes(self._command[4:8])
+        if any(self._estops):
+            self.enter_safe_state()
         mujoco.mj_forward(self._model, d)
         self._update_measurement()
 
@@ -193,7 +205,10 @@ class AdaptWristSim(Device):
         self._update_measurement()
 
     def enter_safe_state(self) -> None:
-        """Freeze: all four brakes on, currents zero, latched until `reset` (§II-C)."""
+        """Freeze: all four brakes on, currents zero, latched until `reset` (§II-C).
+
+        The tool changer's valve keeps its state: the mounted tool stays locked.
+        """
         self._frozen = True
         self._data.ctrl[:] = 0.0
         self._command[:4] = 0.0
@@ -237,12 +252,17 @@ class AdaptWristSim(Device):
 
     def press_estop(self, which: str) -> None:
         """Press the therapist's ("therapist") or the patient's ("patient") e-stop button."""
-        self._estops[("therapist", "patient").index(which)] = True
+        self._estops[_ESTOPS.index(which)] = True
         self.enter_safe_state()  # hardwired: the brakes come on without the computer
         self._update_measurement()
 
+    def release_estop(self, which: str) -> None:
+        """Release a pressed e-stop button; the robot stays frozen until the next `reset`."""
+        self._estops[_ESTOPS.index(which)] = False
+        self._update_measurement()
+
     def fail_next_lock(self) -> None:
-        """Make the next lock attempt fail (fault injection)."""
+        """Make the next lock attempt fail until the valve is released (fault injection)."""
         self._lock_fault = True
 
     def swap_rack(self, slot_a: int, slot_b: int) -> None:
@@ -276,18 +296,26 @@ class AdaptWristSim(Device):
     def _run_valve(self) -> None:
         wanted = self._command[8] > 0.5
         if wanted == self._lock_cmd:
+            # At rest: a command that flips back before the valve has moved starts its travel
+            # afresh next time, and a failed lock attempt ends when the valve is released.
+            self._valve_timer, self._lock_stalled = 0.0, False
             return
+        if self._lock_stalled:
+            return  # this lock attempt failed: the plates stay apart while it is commanded
         self._valve_timer += self.control_period_s
         if self._valve_timer + 1e-9 < self.params.valve_time_s:
             return
         self._valve_timer = 0.0
         if wanted and self._lock_fault:
-            self._lock_fault = False
+            self._lock_fault, self._lock_stalled = False, True
             return  # the plates do not latch (low air pressure): the lock sensor stays off
         self._lock_cmd = wanted
         slot = self._docked_slot()
         if slot < 0:
-            return  # nothing between the plates: the valve moves, no tool changes hands
+            if not wanted and self.mounted is not None:
+                self.mounted = None  # opened in mid-air: the tool falls, into no slot
+                self._set_tool_mass()
+            return  # nothing between the plates to pick up
         if wanted and self.mounted is None and self.rack[slot] is not None:
             self.mounted, self.rack[slot] = self.rack[slot], None
         elif not wanted and self.mounted is not None and self.rack[slot] is None:

@@ -1,13 +1,12 @@
-"""The ADAPT driver honours `devices.base`; the shared `tests/contract/check_device.py` is not
-in the repository yet, so this checks the contract directly (and calls it once it exists)."""
-
-import importlib.util
+"""The ADAPT driver honours `devices.base`: the driver's side is checked here, the device's by
+the shared `tests/contract/check_device.py`."""
 
 import numpy as np
 import pytest
 
 from devices.adapt_wrist.driver import AdaptWristDriver
 from devices.base import Device, StationDriver, TrialOutcome
+from tests.contract.check_device import check_device
 
 
 @pytest.fixture(scope="module")
@@ -64,11 +63,5 @@ def test_determinism(driver) -> None:
     assert out_a.metrics == out_b.metrics
 
 
-@pytest.mark.skipif(
-    importlib.util.find_spec("tests.contract.check_device") is None,
-    reason="tests/contract/check_device.py not in the repository yet",
-)
 def test_shared_contract(driver) -> None:
-    from tests.contract.check_device import check_device
-
     check_device(driver.device)
