@@ -29,6 +29,7 @@ from devices.adapt_wrist.driver import AdaptWristDriver
 from devices.adapt_wrist.identification import LearnedModels, learn_current_models
 from devices.adapt_wrist.karnopp import TaskModel, karnopp_features
 from devices.adapt_wrist.patient import CALIBRATION, PatientParams
+from devices.adapt_wrist.real_tools import REAL_TOOLS
 from devices.adapt_wrist.sim import AdaptWristSim
 from devices.adapt_wrist.task_models import (
     TRAINING,
@@ -321,6 +322,17 @@ def _model_metrics(models: LearnedModels, trained: dict, sweeps: dict[str, dict]
         )
         out[f"{task}_heldout_floor_rms_nm"] = _metric(
             truth_heldout_rms_nm(task, rec), None, "the real tool's own sliding model, same data"
+        )
+        real = REAL_TOOLS[task].inertia_kg_m2
+        out[f"{task}_inertia_kg_m2"] = _metric(
+            model.inertia_kg_m2,
+            None,
+            f"I_tool of eq. 3, one global least-squares fit of τ on [acc, x̃]; the real tool's "
+            f"is {real:g} kg·m² ({100.0 * (model.inertia_kg_m2 / real - 1.0):+.0f} %). The "
+            "global fit cannot follow the angle-dependent β, and what it misses leaks into acc: "
+            "refitting Î on τ − RFWR(x) and RFWR on τ − Î·acc in turn moves the doorknob's from "
+            "0.70 to 1.49 g·m² in four rounds (measured 2026-12-17; not shipped, a slow "
+            "alternation). Eq. 7 renders with max(Î, display_inertia_floor_kg_m2)",
         )
     for task, (angle, _) in _SLICES.items():
         model, edge = models.tasks[task], 2.0 * models.tasks[task].band_rad_s
