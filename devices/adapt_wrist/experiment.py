@@ -371,10 +371,17 @@ def _rendering_metrics(render: dict) -> dict:
 
 def _protocol_metrics(result: dict, run: _Protocol, period_s: float) -> dict:
     products = {t: result["pre"][t] * result["post"][t] for t in PROTOCOL_TASKS}
+    tied = [t for t in PROTOCOL_TASKS if list(products.values()).count(products[t]) > 1]
+    allocation_note = "eq. 14 allocation" + (
+        f"; {' and '.join(tied)} tie on PE_pre · PE_post, so their last trial goes by eq. 14's "
+        "tie-break (the task listed first), not by the data"
+        if tied
+        else ""
+    )
     sim_s = run.ticks * period_s
     return {
         "session2_trials": _metric(
-            result["allocation"], {"jar": 56, "doorknob": 25, "doorbell": 9}, "eq. 14 allocation"
+            result["allocation"], {"jar": 56, "doorknob": 25, "doorbell": 9}, allocation_note
         ),
         "test_error_products": _metric(
             products, {"jar": 56, "doorknob": 25, "doorbell": 9}, "PE_pre · PE_post per task"

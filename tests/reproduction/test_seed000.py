@@ -7,7 +7,8 @@ protocol of §IV on the simulated station; about four minutes of CPU) and checks
   spread moves them a lot even for a patient calibrated to the paper's failure rates (0.75, 0.5,
   0.3 at Diff 1): simulating those tests 4000 times gives 95 % intervals of 36-75 (jar), 8-44
   (doorknob) and 0-23 (doorbell) trials, and the strict order jar > doorknob > doorbell in 85 %
-  of draws. The order and those intervals are checked;
+  of draws. The order and those intervals are checked; the order as far as the tests tell it
+  (seed 0's jar and doorknob tie on PE_pre · PE_post, so jar >= doorknob there);
 * no tool-change failure and no safety stop in all trials (§IV: 0 failures in 180 trials);
 * the rendered trajectory follows the scaled model surface (Fig. 8-9, "closely follows"): RMS
   of τ_hand − (Diff·y + I·acc) over moving samples below 25 % of the RMS hand torque, and the
@@ -71,8 +72,12 @@ def test_report_shape(report: dict) -> None:
 
 def test_eq14_gives_the_hardest_task_the_most_trials(report: dict) -> None:
     trials = _value(report, "session2_trials")
+    products = _value(report, "test_error_products")
     assert sum(trials.values()) == 90
-    assert trials["jar"] > trials["doorknob"] > trials["doorbell"]
+    # The paper's jar > doorknob > doorbell, as far as the tests can tell it: seed 0's jar and
+    # doorknob tie on PE_pre · PE_post (36 each), and a tie is not an ordering, so jar >= doorknob.
+    assert products["jar"] >= products["doorknob"] > products["doorbell"]
+    assert trials["jar"] >= trials["doorknob"] > trials["doorbell"]
     assert 36 <= trials["jar"] <= 75 and 8 <= trials["doorknob"] <= 44 and trials["doorbell"] <= 23
 
 
