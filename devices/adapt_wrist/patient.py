@@ -77,17 +77,19 @@ class Hand:
         self.effort = max(params.capacity(task) * skill(params, practice) * noise, 0.0)
         self.task, self.params, self._rng = task, params, rng
         self._output = 0.0
-        self._rang = False
         self._phase, self._phase_t, self._start = "", 0.0, 0.0
 
     def wrench(
-        self, phase: str, angle_rad: float, velocity_rad_s: float, period_s: float, *, bell: float
+        self, phase: str, angle_rad: float, velocity_rad_s: float, period_s: float, *, rang: bool
     ) -> tuple[float, float]:
-        """(torque N·m, push N) for this period; `bell` is the doorbell's threshold in N."""
+        """(torque N·m, push N) for this period; `rang`: the station has rung the doorbell.
+
+        The subject stops pushing on hearing the bell (§IV), which rings on the force the
+        station measures: the hand never judges the threshold by its own push.
+        """
         if self.task == "doorbell":
-            if phase == "go" and not self._rang:
+            if phase == "go" and not rang:
                 self._output = min(self._output + _RAMP_N_S * period_s, self.effort)
-                self._rang = self._output >= bell
             else:
                 self._output = max(self._output - 4 * _RAMP_N_S * period_s, 0.0)
             return 0.0, self._output

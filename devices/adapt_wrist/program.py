@@ -38,7 +38,16 @@ from devices.adapt_wrist.toolchange import ToolChange
 from devices.base import TrialOutcome, TrialProgram
 from gym_core.errors import SafetyError
 
-__all__ = ["PHASES", "PHASE_S", "TELEMETRY_CHANNELS", "AdaptTrialProgram"]
+__all__ = [
+    "BELL_N",
+    "JAR_CLOSED_RAD",
+    "JAR_OPEN_RAD",
+    "PHASES",
+    "PHASE_S",
+    "SUCCESS_ANGLE_RAD",
+    "TELEMETRY_CHANNELS",
+    "AdaptTrialProgram",
+]
 
 TELEMETRY_CHANNELS = (
     "time_s",
@@ -58,8 +67,11 @@ TELEMETRY_CHANNELS = (
 PHASES = ("tool_change", "ready", "go", "back", "feedback", "done")
 #: Duration of each phase after the tool change, in seconds (ours).
 PHASE_S = {"ready": 0.3, "go": 2.2, "back": 1.8, "feedback": 0.2}
-_SUCCESS_RAD = {"doorknob": 1.2, "faucet": 1.0}
-_JAR_CLOSED_RAD, _JAR_OPEN_RAD, _BELL_N = 0.25, 0.05, 15.0
+#: §IV success rules (target values ours): the rotary tool turned through this range (rad),
+#: the jar closed past JAR_CLOSED_RAD and opened again below JAR_OPEN_RAD, the doorbell pushed
+#: to BELL_N × Diff.
+SUCCESS_ANGLE_RAD = {"doorknob": 1.2, "faucet": 1.0}
+JAR_CLOSED_RAD, JAR_OPEN_RAD, BELL_N = 0.25, 0.05, 15.0
 _HOLD_KP, _HOLD_KD = 25.0, 0.6
 
 
@@ -109,7 +121,7 @@ class AdaptTrialProgram(TrialProgram):
         self._change_s = 0.0
         self._change_failed = False
         self._aborted = False
-        self._bell = _BELL_N * difficulty
+        self._bell = BELL_N * difficulty
 
     @property
     def done(self) -> bool:
@@ -200,7 +212,11 @@ class AdaptTrialProgram(TrialProgram):
             return
         angle = device.roll_angle_rad
         torque, push = self._hand.wrench(
-            self._phase, angle, device.roll_velocity_rad_s, self._period, bell=self._bell
+            self._phase,
+            angle,
+            device.roll_velocity_rad_s,
+            self._period,
+            rang=self._stats["peak"] >= self._bell,  # the measured push, as success is judged
         )
         device.set_hand(torque_nm=torque, force_n=push)
 
@@ -212,9 +228,9 @@ class AdaptTrialProgram(TrialProgram):
             max(s["peak"], push),
         )
         if self.task == "jar":
-            if angle >= _JAR_CLOSED_RAD:
+            if angle >= JAR_CLOSED_RAD:
                 s["closed"] = 1.0
-            elif s["closed"] and angle <= _JAR_OPEN_RAD:
+            elif s["closed"] and angle <= JAR_OPEN_RAD:
                 s["opened"] = 1.0
 
     def _advance_phase(self) -> None:
@@ -240,7 +256,7 @@ class AdaptTrialProgram(TrialProgram):
         elif self.task == "jar":
             success, performance = bool(s["closed"] and s["opened"]), rom
         else:
-            success, performance = rom >= _SUCCESS_RAD[self.task], rom
+            success, performance = rom >= SUCCESS_ANGLE_RAD[self.task], rom
         success = success and not self._aborted and self._phase == "done"
         metrics = {
             "success": float(success),

@@ -105,7 +105,7 @@ class _Overpowering:
     """A hand twisting the doorbell with 10 N·m during "go": more than the roll drive's 8.5 N·m
     at its 5 A cap and its 0.8 N·m of friction hold, less than it needs to spin up to the cap."""
 
-    def wrench(self, phase, angle_rad, velocity_rad_s, period_s, *, bell):
+    def wrench(self, phase, angle_rad, velocity_rad_s, period_s, *, rang):
         return (10.0 if phase == "go" else 0.0), 0.0
 
 
