@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
+from devices.adapt_wrist.driver import AdaptWristDriver
 from protocols import TrialResult
 
 
@@ -28,3 +29,18 @@ def trial_result(trial_id: str = "t1", **fields: Any) -> TrialResult:
     }
     values.update(fields)
     return TrialResult(**values)
+
+
+def adapt_trial(driver: AdaptWristDriver, task: str = "doorknob", **overrides: Any):
+    """A 30 s ADAPT practice trial at Diff 1, default patient, seed 0; `overrides` change any
+    argument of `start_trial`."""
+    arguments: dict[str, Any] = {
+        "task": task,
+        "mode": "practice",
+        "difficulty": 1.0,
+        "duration_s": 30.0,
+        "seed": 0,
+        "patient": {},
+        "learned_state": None,
+    }
+    return driver.start_trial(**(arguments | overrides))

@@ -9,6 +9,7 @@ from devices.adapt_wrist import identification
 from devices.adapt_wrist.driver import AdaptWristDriver
 from devices.learners.rfwr import RfwrParams
 from gym_core.errors import ConfigError
+from tests.factories import adapt_trial
 
 
 @pytest.fixture(scope="module")
@@ -18,14 +19,8 @@ def driver() -> AdaptWristDriver:
 
 def _run(driver: AdaptWristDriver, *, mode: str, difficulty: float, learned_state):
     driver.device.mounted = "jar"  # no tool change: a shorter trial
-    program = driver.start_trial(
-        task="jar",
-        mode=mode,
-        difficulty=difficulty,
-        duration_s=30.0,
-        seed=2,
-        patient={},
-        learned_state=learned_state,
+    program = adapt_trial(
+        driver, "jar", mode=mode, difficulty=difficulty, seed=2, learned_state=learned_state
     )
     while not program.done:
         program.tick()
@@ -50,15 +45,7 @@ def test_a_bad_learned_state_is_a_config_error_naming_the_field(
     driver, learned_state, field
 ) -> None:
     with pytest.raises(ConfigError, match=f"learned_state(.|\n)*{field}"):
-        driver.start_trial(
-            task="jar",
-            mode="practice",
-            difficulty=1.0,
-            duration_s=30.0,
-            seed=0,
-            patient={},
-            learned_state=learned_state,
-        )
+        adapt_trial(driver, "jar", learned_state=learned_state)
 
 
 def test_a_test_trial_keeps_the_practice_difficulty(driver) -> None:

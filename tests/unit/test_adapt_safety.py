@@ -11,6 +11,7 @@ from devices.adapt_wrist.program import AdaptTrialProgram
 from devices.adapt_wrist.safety import SafetyParams, Surveillance
 from devices.adapt_wrist.sim import TOOL_IDS, AdaptWristSim
 from gym_core.errors import SafetyError
+from tests.factories import adapt_trial
 
 
 @pytest.fixture(scope="module")
@@ -19,15 +20,7 @@ def driver() -> AdaptWristDriver:
 
 
 def _trial(driver: AdaptWristDriver, task: str = "doorknob"):
-    return driver.start_trial(
-        task=task,
-        mode="practice",
-        difficulty=1.0,
-        duration_s=30.0,
-        seed=3,
-        patient={},
-        learned_state=None,
-    )
+    return adapt_trial(driver, task, seed=3)
 
 
 def _start(driver: AdaptWristDriver, task: str = "doorknob"):
@@ -206,15 +199,7 @@ def test_tool_change_never_presents_wrong_tool(seed) -> None:
     rng = np.random.default_rng(seed)
     for trial in range(4):
         task = ["doorknob", "jar", "doorbell", "faucet"][int(rng.integers(4))]
-        program = driver.start_trial(
-            task=task,
-            mode="practice",
-            difficulty=1.0,
-            duration_s=30.0,
-            seed=seed * 10 + trial,
-            patient={},
-            learned_state=None,
-        )
+        program = adapt_trial(driver, task, seed=seed * 10 + trial)
         try:
             while not program.done:
                 program.tick()

@@ -6,18 +6,11 @@ import pytest
 from devices.adapt_wrist.driver import AdaptWristDriver, ToolChangeFaults
 from devices.adapt_wrist.sim import RACK, TOOL_IDS, AdaptWristSim, AdaptWristSimParams
 from gym_core.errors import SafetyError
+from tests.factories import adapt_trial
 
 
 def _trial(driver: AdaptWristDriver, task: str):
-    return driver.start_trial(
-        task=task,
-        mode="practice",
-        difficulty=1.0,
-        duration_s=30.0,
-        seed=4,
-        patient={},
-        learned_state=None,
-    )
+    return adapt_trial(driver, task, seed=4)
 
 
 def _run_failing_change(program) -> SafetyError:

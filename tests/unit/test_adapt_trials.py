@@ -31,6 +31,7 @@ from devices.adapt_wrist.safety import SafetyParams
 from devices.adapt_wrist.sim import AdaptWristSim, AdaptWristSimParams
 from devices.base import TrialOutcome, TrialProgram
 from gym_core.errors import SafetyError
+from tests.factories import adapt_trial
 
 _LIFT, _YAW, _PITCH, _ROLL, _PUSH = (
     TELEMETRY_CHANNELS.index(name)
@@ -218,15 +219,7 @@ def test_a_hardware_watchdog_freeze_aborts_the_trial() -> None:
     driver = _driver()
     device, periods = driver.device, driver.device.params.watchdog_periods
     device.mounted = "doorknob"
-    program = driver.start_trial(
-        task="doorknob",
-        mode="practice",
-        difficulty=1.0,
-        duration_s=30.0,
-        seed=0,
-        patient={},
-        learned_state=None,
-    )
+    program = adapt_trial(driver, "doorknob")
     while PHASES[int(program.tick()[_PHASE])] != "go":
         pass
     for _ in range(periods - 1):  # the computer misses commands, but not for long enough
