@@ -65,6 +65,13 @@ class Device(abc.ABC):
     def time_s(self) -> float:
         """Device time since `reset`, in seconds."""
 
+    def pressed_estop(self) -> str:
+        """Which of the device's own e-stop buttons is held pressed ("" if none, or none fitted).
+
+        Such a button latches in hardware: the station refuses new trials until it is released.
+        """
+        return ""
+
 
 class TrialOutcome:
     """What a finished trial reports: its metrics, and the controller state to keep."""

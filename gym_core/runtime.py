@@ -159,6 +159,9 @@ class StationRuntime:
                 return CommandReply(accepted=running, reason="" if running else "not running")
             if self._flags.estop_engaged:
                 return CommandReply(accepted=False, reason="e-stop engaged")
+            if self._current is None and (button := self._driver.device.pressed_estop()):
+                # Refused, not filed: a plan would otherwise use up its trials on the button.
+                return CommandReply(accepted=False, reason=f"e-stop engaged ({button} pressed)")
             if self._current is not None and self._current.trial_id == command.trial_id:
                 return CommandReply(accepted=True, reason="already running")
             if (done := self._outbox.result(command.trial_id)) is not None:

@@ -208,15 +208,11 @@ class AdaptWristDriver(StationDriver):
     def _refuse_while_estop_pressed(self) -> None:
         # The buttons latch in hardware (§II-C of seed 000): a trial must not quietly clear
         # them by resetting the device, so it is refused until someone releases the button.
-        m = self._device.measure()
-        for reason, pressed, whose in (
-            ("therapist_estop", m[13], "the therapist's"),
-            ("patient_estop", m[14], "the patient's"),
-        ):
-            if pressed > 0.5:
-                raise SafetyError(
-                    reason, f"{whose} e-stop button is pressed: release it before the next trial"
-                )
+        if reason := self._device.pressed_estop():
+            whose = "the therapist's" if reason == "therapist_estop" else "the patient's"
+            raise SafetyError(
+                reason, f"{whose} e-stop button is pressed: release it before the next trial"
+            )
 
     def _inject_faults(self, task: str, rng: np.random.Generator) -> None:
         faults, device, slot = self._faults, self._device, RACK.index(task)

@@ -261,6 +261,11 @@ class AdaptWristSim(Device):
         self._estops[_ESTOPS.index(which)] = False
         self._update_measurement()
 
+    def pressed_estop(self) -> str:
+        """'therapist_estop' or 'patient_estop' while that button is pressed, else ''."""
+        pressed = [f"{who}_estop" for who, on in zip(_ESTOPS, self._estops, strict=True) if on]
+        return pressed[0] if pressed else ""
+
     def fail_next_lock(self) -> None:
         """Make the next lock attempt fail until the valve is released (fault injection)."""
         self._lock_fault = True
