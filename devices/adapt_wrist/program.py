@@ -19,6 +19,7 @@ patient's practice stands.
 
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
@@ -197,6 +198,10 @@ class AdaptTrialProgram(TrialProgram):
                 models=self._currents,
                 diff=self.difficulty,
             )
+        if not math.isfinite(current):  # the clamp below would pass a NaN to the drive
+            self._aborted = True
+            self._device.enter_safe_state()
+            raise SafetyError("controller_fault", f"roll current {current} A ({self._phase})")
         cap = self._admittance.current_cap_a
         command[3] = min(max(current, -cap), cap)
         self._current[:] = 0.0

@@ -58,6 +58,7 @@ class Trajectory:
     movement_end_s: np.ndarray
     relaxed_until_s: float
     targets_m: np.ndarray
+    lead_in_s: float  # the rest at the start, before the first movement
 
     @property
     def ticks(self) -> int:
@@ -126,6 +127,7 @@ def build_trajectory(
         movement_end_s=ends,
         relaxed_until_s=float(relaxed),
         targets_m=points[1 : per_cycle + 1],
+        lead_in_s=lead * period_s,
     )
 
 

@@ -8,7 +8,7 @@ Every tick, before the command reaches the actuators:
 * the hand must stay inside the supervised workspace (the mechanical stops shrunk by
   `workspace_margin_m`) -> `SafetyError("workspace")`, and below `speed_cap_m_s`
   -> `SafetyError("speed_cap")`;
-* a NaN command (a controller fault, which clipping would turn into full force) ->
+* a non-finite command (a controller fault, which clipping would turn into full force) ->
   `SafetyError("controller_fault")`; a NaN reading fails the check it enters.
 
 The e-stop is the station runtime's (it halts the loop at the next tick). The safe state itself
@@ -73,7 +73,7 @@ class SafetySupervisor:
         for k in range(3):
             value = command_n[k]
             if not -cap <= value <= cap:
-                if math.isnan(value):  # clipping would turn a controller fault into full force
+                if not math.isfinite(value):  # clipping would turn a fault into full force
                     raise SafetyError("controller_fault", f"commanded force {command_n} N")
                 command_n[k] = cap if value > cap else -cap
         return command_n

@@ -141,10 +141,12 @@ class _Program(TrialProgram):
         self._zero = np.zeros(3)
         # The "final" metrics average the last two movements the trial finished (a trial cut
         # short by its duration never reaches the protocol's last two).
-        ends = np.round(np.asarray(trajectory.movement_end_s) / trajectory.period_s).astype(int)
+        period = trajectory.period_s
+        ends = np.round(np.asarray(trajectory.movement_end_s) / period).astype(int)
         finished = ends[ends <= ticks]
+        first_start = round(trajectory.lead_in_s / period)
         self._window = (
-            (int(finished[-3]) if finished.size > 2 else 0, int(finished[-1]))
+            (int(finished[-3]) if finished.size > 2 else first_start, int(finished[-1]))
             if finished.size >= 2
             else None
         )

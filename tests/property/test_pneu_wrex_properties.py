@@ -46,10 +46,10 @@ def test_commands_leaving_the_supervisor_never_exceed_the_cap(command):
     supervisor = SafetySupervisor(SafetyLimits(force_cap_n=60.0), np.array([[-1, 1]] * 3, float))
     try:
         out = supervisor.check(np.zeros(9), np.array(command))
-    except SafetyError as err:  # a NaN is a controller fault: no force at all, not a clipped one
-        assert err.reason == "controller_fault" and any(math.isnan(c) for c in command)
+    except SafetyError as err:  # a controller fault: no force at all, not a clipped one
+        assert err.reason == "controller_fault" and not all(map(math.isfinite, command))
     else:
-        assert np.abs(out).max() <= 60.0
+        assert all(map(math.isfinite, command)) and np.abs(out).max() <= 60.0
 
 
 @given(st.integers(0, 8))

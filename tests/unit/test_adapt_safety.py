@@ -1,10 +1,13 @@
 """Each safety trigger of §II-C of seed 000 freezes the robot with all brakes on."""
 
 import itertools
+import math
 
 import numpy as np
 import pytest
 
+from devices.adapt_wrist import admittance
+from devices.adapt_wrist import program as adapt_program
 from devices.adapt_wrist.admittance import AdmittanceParams
 from devices.adapt_wrist.driver import AdaptWristDriver, ToolChangeFaults
 from devices.adapt_wrist.program import AdaptTrialProgram
@@ -38,6 +41,18 @@ def _expect(program, reason: str) -> None:
     device = program._device
     assert device.frozen and device.brakes_engaged == (True,) * 4
     assert np.all(device._data.ctrl == 0.0)
+
+
+def test_a_nan_from_the_admittance_controller_never_reaches_the_drive(monkeypatch) -> None:
+    program = _start(AdaptWristDriver())
+    faulty = admittance.admittance_step  # fault injection: the real controller cannot give NaN
+
+    def nan_current(*args, **kwargs):
+        _current, state, extra = faulty(*args, **kwargs)
+        return math.nan, state, extra
+
+    monkeypatch.setattr(adapt_program, "admittance_step", nan_current)
+    _expect(program, "controller_fault")
 
 
 @pytest.mark.parametrize("which", ["therapist", "patient"])

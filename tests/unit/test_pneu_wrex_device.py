@@ -111,8 +111,9 @@ def test_same_seed_same_trajectory_and_learned_state_round_trips():
 def test_a_trial_cut_short_averages_its_last_two_finished_movements():
     # Side to side at 0.12 m/s: movements end at 7.19 s, 12.38 s, ..., so 13 s finish two of 20.
     outcome, rows = _run(PneuWrexDriver(), seconds=13.0)
-    ends = build_trajectory("side_to_side", peak_speed_m_s=0.12, period_s=0.001).movement_end_s
-    window = rows[:, 0] < ends[1] - 1e-9
+    trajectory = build_trajectory("side_to_side", peak_speed_m_s=0.12, period_s=0.001)
+    ends, lead_in_s = trajectory.movement_end_s, trajectory.lead_in_s
+    window = (rows[:, 0] >= lead_in_s - 1e-9) & (rows[:, 0] < ends[1] - 1e-9)  # not the lead-in
     assert outcome.metrics["final_assist_pct_arm_weight"] == pytest.approx(
         100.0 * rows[window, 12].mean() / 40.0, rel=1e-6
     )
