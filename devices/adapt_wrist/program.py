@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 import time
+from typing import NoReturn
 
 import numpy as np
 
@@ -146,9 +147,7 @@ class AdaptTrialProgram(TrialProgram):
         reason = self._safety.check(m, self._velocity, self._current, now - self._last_wall)
         self._last_wall = now
         if reason:
-            self._aborted = True
-            device.enter_safe_state()
-            raise SafetyError(reason, f"{reason} at t = {device.time_s:.3f} s ({self._phase})")
+            self._freeze(reason, reason)
         torque, push = self._control(m)
         self._drive_hand()
         device.apply(self._command)
@@ -170,12 +169,8 @@ class AdaptTrialProgram(TrialProgram):
         if self._phase == "tool_change":
             command[:] = self._change.tick(m)
             if self._change.failure:
-                self._change_failed = self._aborted = True
-                self._device.enter_safe_state()
-                raise SafetyError(
-                    "tool_change_failed",
-                    f"{self._change.failure} at t = {self._device.time_s:.3f} s",
-                )
+                self._change_failed = True
+                self._freeze("tool_change_failed", self._change.failure)
             self._current[:] = command[:4]
             return 0.0, 0.0
         command[:] = 0.0
@@ -199,9 +194,7 @@ class AdaptTrialProgram(TrialProgram):
                 diff=self.difficulty,
             )
         if not math.isfinite(current):  # the clamp below would pass a NaN to the drive
-            self._aborted = True
-            self._device.enter_safe_state()
-            raise SafetyError("controller_fault", f"roll current {current} A ({self._phase})")
+            self._freeze("controller_fault", f"roll current {current} A")
         cap = self._admittance.current_cap_a
         command[3] = min(max(current, -cap), cap)
         self._current[:] = 0.0
@@ -209,6 +202,12 @@ class AdaptTrialProgram(TrialProgram):
         if self._phase in ("go", "back"):
             self._record(angle, push)
         return torque, push
+
+    def _freeze(self, reason: str, detail: str) -> NoReturn:
+        """End the trial in the safe state (all brakes on) with `SafetyError(reason)`."""
+        self._aborted = True
+        self._device.enter_safe_state()
+        raise SafetyError(reason, f"{detail} at t = {self._device.time_s:.3f} s ({self._phase})")
 
     def _drive_hand(self) -> None:
         device = self._device
