@@ -17,10 +17,13 @@ trials it cannot file.
 A write the disk refuses later (full, read-only, an I/O error) loses nothing either: the
 result or event is kept in memory, sent and resent as usual, and written to the file by
 `flush()` once the disk takes it again; `fault` says what the disk said meanwhile. What it
-holds is also spilled to RAM (`gym_core.outbox_spill`: `/dev/shm`, 0600 files in a folder of
-the station's user), which outlives a crash of the station: the next start takes
-the spill back, into the file if the disk has room by then, else into memory again. Only a
-power cut or reboot while the disk is still refusing loses what was held.
+holds is also written twice more: to RAM (`gym_core.outbox_spill`: `/dev/shm`, 0600 files in a
+folder of the station's user), which outlives a crash of the station, and to the disk reserve
+(`gym_core.outbox_reserve`: room the outbox set aside on its own disk while it had room),
+which outlives a power cut or a reboot too. The next start takes both back, into the file if
+the disk has room by then, else into memory again. Only a disk that refuses even its reserve
+(a copy-on-write filesystem, a dead disk) or held items beyond the reserve's size leave RAM as
+the only copy.
 """
 
 from __future__ import annotations
@@ -34,6 +37,7 @@ from pathlib import Path
 
 from .clocks import wall_now
 from .errors import GymError
+from .outbox_reserve import DEFAULT_RESERVE_BYTES, OutboxReserve, merge_held
 from .outbox_spill import OutboxSpill
 
 __all__ = ["Outbox", "OutboxError"]
@@ -65,8 +69,15 @@ def _check_readable(path: Path) -> None:
 class Outbox:
     """Trial results and safety events of one station, keyed by their ids."""
 
-    def __init__(self, path: str | Path, *, spill_folder: Path | None = None) -> None:
-        """`spill_folder`: where held items go in RAM (default `OutboxSpill.for_outbox`)."""
+    def __init__(
+        self,
+        path: str | Path,
+        *,
+        spill_folder: Path | None = None,
+        reserve_bytes: int = DEFAULT_RESERVE_BYTES,
+    ) -> None:
+        """`spill_folder`: where held items go in RAM (default `OutboxSpill.for_outbox`);
+        `reserve_bytes`: the disk reserve's size when it is made (0: no reserve)."""
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         _check_readable(self.path)
@@ -104,11 +115,21 @@ class Outbox:
         self._spill = (
             OutboxSpill(spill_folder) if spill_folder else OutboxSpill.for_outbox(self.path)
         )
-        self._take_back_spill()
+        self._reserve = OutboxReserve(
+            self.path.with_suffix(".reserve") if reserve_bytes else None, size_bytes=reserve_bytes
+        )
+        self._take_back_held()
 
-    def _take_back_spill(self) -> None:
+    def _hold(
+        self, table: str, key: str, payload: bytes = b"", **fields: float | int | bool
+    ) -> None:
+        """Keep a copy of one held item in RAM and on the disk reserve."""
+        self._spill.hold(table, key, payload, **fields)
+        self._reserve.hold(table, key, payload, **fields)
+
+    def _take_back_held(self) -> None:
         """What an earlier run held when it ended: into the file, or held again."""
-        records = self._spill.load()
+        records = merge_held(self._reserve.load(), self._spill.load())
         if not records:
             return
         for r in records:
@@ -121,8 +142,8 @@ class Outbox:
                 self._seq_unsaved = True
         log.warning(
             "station outbox %s: %d results and %d events an earlier run held in memory, taken "
-            "back from %s", self.path, len(self._unsaved), len(self._unsaved_events),
-            self._spill.folder,
+            "back from %s and %s", self.path, len(self._unsaved), len(self._unsaved_events),
+            self._spill.folder, self._reserve.path,
         )  # fmt: skip
         self.flush()
 
@@ -142,7 +163,7 @@ class Outbox:
             except sqlite3.Error as err:
                 self._refused(err)
                 self._seq_unsaved = True
-                self._spill.hold("station_seq", "next", next_seq=self._next_seq)
+                self._hold("station_seq", "next", next_seq=self._next_seq)
         return seq
 
     def put(self, trial_id: str, payload: bytes) -> None:
@@ -161,7 +182,7 @@ class Outbox:
             except sqlite3.Error as err:
                 self._refused(err)
                 self._unsaved[trial_id] = [payload, queued_at, False]
-                self._spill.hold("results", trial_id, payload, queued_at=queued_at)
+                self._hold("results", trial_id, payload, queued_at=queued_at)
 
     def acknowledge(self, trial_id: str) -> bool:
         """Mark a result as stored by the history; False if it was not pending."""
@@ -169,7 +190,7 @@ class Outbox:
             held = self._unsaved.get(trial_id)
             if held is not None:
                 was_pending, held[2] = not held[2], True
-                self._spill.hold("results", trial_id, held[0], queued_at=held[1], acknowledged=True)
+                self._hold("results", trial_id, held[0], queued_at=held[1], acknowledged=True)
                 return was_pending
             return self._write(
                 "UPDATE results SET acknowledged = 1 WHERE trial_id = ? AND acknowledged = 0",
@@ -224,7 +245,7 @@ class Outbox:
             except sqlite3.Error as err:
                 self._refused(err)
                 self._unsaved_events[event_id] = [payload, False]
-                self._spill.hold("safety_events", event_id, payload)
+                self._hold("safety_events", event_id, payload)
 
     def acknowledge_event(self, event_id: str) -> bool:
         """Mark a safety event as stored by the history; False if it was not pending."""
@@ -232,7 +253,7 @@ class Outbox:
             held = self._unsaved_events.get(event_id)
             if held is not None:
                 was_pending, held[1] = not held[1], True
-                self._spill.hold("safety_events", event_id, held[0], acknowledged=True)
+                self._hold("safety_events", event_id, held[0], acknowledged=True)
                 return was_pending
             return self._write(
                 "UPDATE safety_events SET acknowledged = 1 WHERE event_id = ? AND acknowledged = 0",
@@ -303,6 +324,7 @@ class Outbox:
             self._unsaved.clear()
             self._unsaved_events.clear()
             self._spill.clear()
+            self._reserve.clear()
             self._seq_unsaved, self.fault = False, ""
             return True
 
@@ -317,3 +339,4 @@ class Outbox:
         self.flush()
         with self._lock:
             self._db.close()
+            self._reserve.close()

@@ -62,6 +62,16 @@ class SpilledRecord(BaseModel):
     def payload(self) -> bytes:
         return base64.b64decode(self.payload_b64)
 
+    @classmethod
+    def from_fields(
+        cls, table: str, key: str, payload: bytes, *, order: int, **fields: float | int | bool
+    ) -> SpilledRecord:
+        """The record of one held item (`fields`: queued_at, acknowledged or next_seq)."""
+        payload_b64 = base64.b64encode(payload).decode()
+        return cls.model_validate(
+            {"table": table, "key": key, "payload_b64": payload_b64, **fields, "order": order}
+        )
+
 
 def _owned_and_closed(folder: Path) -> bool:
     try:
@@ -123,19 +133,13 @@ class OutboxSpill:
         if not self._usable(create=True):
             return
         assert self.folder is not None
-        record = {
-            "table": table,
-            "key": key,
-            "payload_b64": base64.b64encode(payload).decode(),
-            **fields,
-            "order": time.monotonic_ns(),
-        }
+        record = SpilledRecord.from_fields(table, key, payload, order=time.monotonic_ns(), **fields)
         name = f"{table}-{hashlib.sha256(key.encode()).hexdigest()[:32]}"
         try:
             temporary = self.folder / f".{name}.tmp"
             fd = os.open(temporary, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_NOFOLLOW, 0o600)
             with os.fdopen(fd, "w") as out:
-                json.dump(record, out)
+                out.write(record.model_dump_json())
             os.replace(temporary, self.folder / f"{name}.json")
         except OSError as err:
             self._warn(f"refused a write ({err})")

@@ -1,12 +1,13 @@
-"""A station whose own disk is full files every trial all the same: the outbox
-holds what the disk refuses in memory, sends and resends it, and writes it to the file once the
-disk takes it again. On a real (small) tmpfs, so SQLite meets the kernel's own ENOSPC. (A
-read-only remount is refused while the outbox is open for writing, so that case is not here:
-it takes the same path, any `sqlite3.Error` of a write.)"""
+"""A station whose own disk is full files every trial all the same: the outbox holds what the
+disk refuses (in memory, in a RAM spill, in the disk reserve it set aside), sends and resends
+it, and writes it to the file once the disk takes it again. On a real (small) tmpfs, so SQLite
+meets the kernel's own ENOSPC. (A read-only remount is refused while the outbox is open for
+writing, so that case is not here: it takes the same path, any `sqlite3.Error` of a write.)"""
 
 from __future__ import annotations
 
 import os
+import shutil
 import subprocess
 from collections.abc import Iterator
 from pathlib import Path
@@ -14,6 +15,7 @@ from pathlib import Path
 import pytest
 
 from gym_core.outbox import Outbox
+from gym_core.outbox_reserve import OutboxReserve
 from protocols import TrialAck, encode
 from tests.unit.test_station_runtime import _Station, _wait
 
@@ -108,12 +110,51 @@ def test_a_crash_while_the_disk_is_full_loses_nothing_held(small_disk, tmp_path)
     again.close()
 
 
+def test_a_power_cut_while_the_disk_is_full_loses_nothing_held(small_disk, tmp_path) -> None:
+    # The power fails while the disk refuses writes: the process and the RAM spill are gone
+    # (a reboot empties /dev/shm), the disk is as it was. What was held is in the disk reserve
+    # the outbox set aside when it opened.
+    spill = tmp_path / "spill"
+    box = Outbox(small_disk / "outbox.sqlite", spill_folder=spill, reserve_bytes=1 << 20)
+    box.put("t-0", b"before")
+    filler = _fill(small_disk)
+    seqs = [box.next_seq(), box.next_seq()]
+    box.put("t-1", b"x" * 200_000)
+    box.put_event("e-1", b"y" * 200_000)
+    box.put("t-2", b"z" * 1000)
+    assert box.acknowledge("t-2")
+    assert "full" in box.fault
+    del box
+    shutil.rmtree(spill)  # the power cut
+
+    restarted = Outbox(small_disk / "outbox.sqlite", spill_folder=spill, reserve_bytes=1 << 20)
+    assert "full" in restarted.fault  # still full after the reboot: held in memory again
+    assert [t for t, _ in restarted.pending()] == ["t-0", "t-1"]  # t-2's ack was kept
+    assert restarted.result("t-2") == b"z" * 1000
+    assert restarted.pending_events() == 1
+    del restarted
+    shutil.rmtree(spill, ignore_errors=True)  # and the power fails again
+
+    filler.unlink()
+    back = Outbox(small_disk / "outbox.sqlite", spill_folder=spill, reserve_bytes=1 << 20)
+    assert back.fault == ""
+    assert back.result("t-1") == b"x" * 200_000
+    assert [t for t, _ in back.pending()] == ["t-0", "t-1"]
+    assert back.pending_events() == 1
+    assert back.next_seq() == seqs[-1] + 1  # no sequence number is reused
+    back.close()
+    again = Outbox(small_disk / "outbox.sqlite", spill_folder=spill, reserve_bytes=1 << 20)
+    assert again._reserve.load() == []  # in the file now, the reserve cleared
+    assert [t for t, _ in again.pending()] == ["t-0", "t-1"]
+    again.close()
+
+
 def test_a_station_on_a_full_disk_files_the_trial_and_writes_it_once_the_disk_is_back(
     clinic, local_session
 ) -> None:
     station_dir = clinic.data_dir / "stations" / "td1"
     station_dir.mkdir(parents=True)
-    _mount("-t", "tmpfs", "-o", "size=2m", "tmpfs", str(station_dir))
+    _mount("-t", "tmpfs", "-o", "size=10m", "tmpfs", str(station_dir))  # 8 MiB of reserve
     try:
         station = _Station(clinic, local_session)
         try:
@@ -124,6 +165,9 @@ def test_a_station_on_a_full_disk_files_the_trial_and_writes_it_once_the_disk_is
             assert result.raw_error  # no room for the raw file either, and the result says so
             outbox = station.runtime._outbox
             assert outbox.fault and len(outbox) == 1
+            # Held in the disk reserve too, for a power cut (as the next start would read it).
+            reserved = OutboxReserve(station_dir / "outbox.reserve").load()
+            assert "t-full" in [r.key for r, _boot in reserved]
             # The coordinator sees it: the station's status says what the disk refused.
             _wait(lambda: "full" in station.status.storage_fault, "the fault in the status")
             # Resent from memory until acknowledged, as from the file.
