@@ -50,7 +50,7 @@ from .clinic_session import ClinicSessionRunner
 from .event_outbox import RESEND_PERIOD_S
 from .link import EStopGate, StationLink
 from .plan_check import plan_problems
-from .session_store import AnyPlan, SessionStore
+from .session_store import AnyPlan, SessionStore, StorageError
 
 __all__ = ["HEARTBEAT_PERIOD_S", "SchedulerService", "run_scheduler"]
 
@@ -105,6 +105,7 @@ class SchedulerService:
 
     def _resend(self) -> None:
         while not self._link.stopping.wait(RESEND_PERIOD_S):
+            self._store.retry()  # what a refusing disk held: written once it takes it
             try:
                 self._link.events.resend_due()
             except zenoh.ZError as err:  # the bus is going away: the events stay on file
@@ -163,7 +164,10 @@ class SchedulerService:
                 return SessionReply(
                     accepted=False, reason="a station or patient is already in a session"
                 )
-            self._store.accept(plan)
+            try:
+                self._store.accept(plan)
+            except StorageError as err:
+                return SessionReply(accepted=False, reason=str(err))
             self._claim(plan, paused=False)
         self._launch(plan)
         return SessionReply(accepted=True)

@@ -1,10 +1,12 @@
 """Storage faults mid-session, over real Zenoh, as root: the history's disk full, the history's
-disk read-only, a station's raw folder read-only. Each ends with every planned trial completed
-once (0 lost, 0 duplicated), the session finished and every outbox drained.
+disk read-only, the scheduler's disk full, a station's raw folder read-only. Each ends with
+every planned trial completed once (0 lost, 0 duplicated), the session finished and every
+outbox drained.
 
 Router, history, scheduler and a Theradrive station are each a `rehab-gym` process on
-127.0.0.1. The history's database lives on its own small tmpfs (`[history] database`), so
-filling it or remounting it touches nothing else. Linux refuses to remount a file system
+127.0.0.1. The history's database and the scheduler's folder each live on their own small
+tmpfs (`[history] database`; `<data_dir>/scheduler`), so filling or remounting one touches
+nothing else. Linux refuses to remount a file system
 read-only while a process holds a file on it open for writing (EBUSY, measured here), so the
 read-only case is the history (re)starting on a read-only disk, as after a crash.
 """
@@ -14,6 +16,7 @@ from __future__ import annotations
 import contextlib
 import errno
 import os
+import sqlite3
 import subprocess
 import threading
 import time
@@ -59,6 +62,7 @@ class _Clinic:
     clinic: ClinicConfig
     procs: ClinicProcesses
     hist_dir: Path
+    sched_dir: Path
     events: list[SessionEvent] = field(default_factory=list)
     results: list[TrialResult] = field(default_factory=list)
     #: What the coordinator saw, for the report.
@@ -88,12 +92,14 @@ def fault_clinic(tmp_path: Path) -> Iterator[_Clinic]:
     with config.open("a") as file:
         file.write('\n[history]\ndatabase = "hist/history.sqlite"\n')
     clinic = load_config(config)
-    hist_dir = clinic.history_path.parent
-    hist_dir.mkdir(parents=True)
-    try:
-        _mount("-t", "tmpfs", "-o", "size=4m", "tmpfs", str(hist_dir))
-    except subprocess.CalledProcessError as err:
-        pytest.skip(f"cannot mount a tmpfs here: {err.stderr.strip()}")
+    hist_dir, sched_dir = clinic.history_path.parent, clinic.data_dir / "scheduler"
+    for folder in (hist_dir, sched_dir):
+        folder.mkdir(parents=True)
+        try:
+            _mount("-t", "tmpfs", "-o", "size=4m", "tmpfs", str(folder))
+        except subprocess.CalledProcessError as err:
+            _umount(hist_dir)
+            pytest.skip(f"cannot mount a tmpfs here: {err.stderr.strip()}")
     procs = ClinicProcesses(config, tmp_path / "logs")
     try:
         with HistoryStore(clinic.history_path) as store:
@@ -105,10 +111,10 @@ def fault_clinic(tmp_path: Path) -> Iterator[_Clinic]:
             ("station", "station", "run", "td1"),
         ):
             procs.start(name, *args)
-        yield _Clinic(clinic, procs, hist_dir)
+        yield _Clinic(clinic, procs, hist_dir, sched_dir)
     finally:
         codes = procs.stop_all()
-        for folder in (clinic.data_dir / "stations" / "td1" / "raw", hist_dir):
+        for folder in (clinic.data_dir / "stations" / "td1" / "raw", hist_dir, sched_dir):
             _umount(folder)
     assert all(code == 0 for code in codes.values()), (codes, procs.log("history"))
 
@@ -240,6 +246,43 @@ def test_the_history_starting_on_a_read_only_disk_serves_errors_until_it_is_writ
     assert log.count("history storage fault") == 1, log
     assert "history storage recovered" in log
     print(f"\nMEASURED read-only: {_short(fc.seen)}")
+
+
+def test_the_scheduler_disk_full_then_freed_loses_no_trial_nor_session_event(
+    fault_clinic: _Clinic,
+) -> None:
+    fc = fault_clinic
+
+    def chaos(_client: ClinicClient) -> None:
+        wait_for(fc.started(1), 120, "trial 1 to start")
+        filler = _fill(fc.sched_dir)
+        wait_for(lambda: "scheduler storage fault" in fc.procs.log("scheduler"), 120, "the fault")
+        wait_for(fc.started(3), 200, "trial 3 to start")  # its events held in memory
+        filler.unlink()
+        healed_at = time.monotonic()
+        wait_for(lambda: "scheduler storage recovered" in fc.procs.log("scheduler"), 30, "recovery")
+        fc.seen["recovered_after_s"] = round(time.monotonic() - healed_at, 2)
+
+    _run(fc, chaos)
+    assert fc.procs.procs["scheduler"].poll() is None, "the scheduler exited"
+    # Every session event the coordinator heard reached the history, once.
+    heard = Counter(e.event_id for e in fc.events)
+    with sqlite3.connect(fc.clinic.history_path) as db:
+        rows = db.execute("SELECT event_id FROM session_events WHERE session_id = 's-disk'")
+        stored = Counter(row[0] for row in rows)
+    assert set(stored) >= set(heard) and max(stored.values()) == 1, (heard, stored)
+    outbox = fc.sched_dir / "outbox.sqlite"
+    wait_for(
+        lambda: (
+            sqlite3.connect(outbox).execute("SELECT COUNT(*) FROM session_events").fetchone()
+            == (0,)
+        ),
+        30,
+        "the scheduler's outbox to empty",
+    )
+    log = fc.procs.log("scheduler")
+    assert "database or disk is full" in log, log
+    print(f"\nMEASURED scheduler disk full: {_short(fc.seen)}")
 
 
 def test_a_station_raw_folder_read_only_files_its_trials_without_raw_data(
