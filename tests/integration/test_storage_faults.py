@@ -1,9 +1,9 @@
-"""Storage faults mid-session, over real Zenoh, as root: the history's disk full, the history's
-disk read-only, the scheduler's disk full, a station's raw folder read-only. Each ends with
-every planned trial completed once (0 lost, 0 duplicated), the session finished and every
-outbox drained.
+"""Storage faults mid clinic session, over real Zenoh, as root: the history's disk full, the
+history's disk read-only, the scheduler's disk full, a station's raw folder read-only. Each
+runs a clinic session of two patients on three stations and ends with every planned trial
+settled once (0 lost, 0 duplicated), the session completed and every outbox drained.
 
-Router, history, scheduler and a Theradrive station are each a `rehab-gym` process on
+Router, history, scheduler and three Theradrive stations are each a `rehab-gym` process on
 127.0.0.1. The history's database and the scheduler's folder each live on their own small
 tmpfs (`[history] database`; `<data_dir>/scheduler`), so filling or remounting one touches
 nothing else. Linux refuses to remount a file system
@@ -35,7 +35,8 @@ from gym_core.demo import THERADRIVE_STROKE_ARM
 from gym_core.errors import GymError
 from gym_core.history import HistoryStore
 from gym_core.outbox import Outbox
-from protocols import PatientRecord, SessionEvent, SessionPlan, TrialResult
+from protocols import ClinicSessionPlan, PatientRecord, SessionEvent, TrialResult
+from scheduler.schedule import RETRYABLE_ABORTS
 
 from .procs import ClinicProcesses, wait_for
 
@@ -45,8 +46,14 @@ pytestmark = [
     pytest.mark.skipif(os.geteuid() != 0, reason="mounting a tmpfs needs root"),
 ]
 
-PATIENT = PatientRecord(patient_id="p-disk", fugl_meyer=29, simulation=THERADRIVE_STROKE_ARM)
-TRIALS = 5
+STATIONS = ("td1", "td2", "td3")
+PATIENTS = (
+    PatientRecord(patient_id="p-disk-1", fugl_meyer=29, simulation=THERADRIVE_STROKE_ARM),
+    PatientRecord(patient_id="p-disk-2", fugl_meyer=40, simulation=THERADRIVE_STROKE_ARM),
+)
+#: Practice trials per patient, between a pre-test and a post-test trial each.
+PRACTICE = 4
+PER_PATIENT = PRACTICE + 2
 
 
 def _mount(*args: str) -> None:
@@ -72,23 +79,27 @@ class _Clinic:
     def raw_dir(self) -> Path:
         return self.clinic.data_dir / "stations" / "td1" / "raw"
 
-    def started(self, trials_done: int) -> Callable[[], bool]:
-        return lambda: any(
-            e.event == "trial_started" and e.trials_done == trials_done for e in self.events
-        )
+    def filed(self, trials: int) -> Callable[[], bool]:
+        """Whether the stations have filed `trials` trials of the session."""
+        return lambda: len(self.results) >= trials
 
     def pending(self) -> tuple[int, int]:
-        """(results, safety events) still waiting in the station's outbox."""
-        box = Outbox(self.clinic.data_dir / "stations" / "td1" / "outbox.sqlite")
-        try:
-            return len(box), box.pending_events()
-        finally:
-            box.close()
+        """(results, safety events) still waiting in the stations' outboxes."""
+        results = events = 0
+        for sid in STATIONS:
+            box = Outbox(self.clinic.data_dir / "stations" / sid / "outbox.sqlite")
+            try:
+                results, events = results + len(box), events + box.pending_events()
+            finally:
+                box.close()
+        return results, events
 
 
 @pytest.fixture
 def fault_clinic(tmp_path: Path) -> Iterator[_Clinic]:
-    config = write_clinic_file(tmp_path / "clinic", name="disk", stations=[("td1", "theradrive")])
+    config = write_clinic_file(
+        tmp_path / "clinic", name="disk", stations=[(sid, "theradrive") for sid in STATIONS]
+    )
     with config.open("a") as file:
         file.write('\n[history]\ndatabase = "hist/history.sqlite"\n')
     clinic = load_config(config)
@@ -103,14 +114,11 @@ def fault_clinic(tmp_path: Path) -> Iterator[_Clinic]:
     procs = ClinicProcesses(config, tmp_path / "logs")
     try:
         with HistoryStore(clinic.history_path) as store:
-            store.put_patient(PATIENT)
-        for name, *args in (
-            ("router", "router", "run"),
-            ("history", "history", "serve"),
-            ("scheduler", "scheduler", "run"),
-            ("station", "station", "run", "td1"),
-        ):
-            procs.start(name, *args)
+            for patient in PATIENTS:
+                store.put_patient(patient)
+        procs.start_core()
+        for sid in STATIONS:
+            procs.start(sid, "station", "run", sid)
         yield _Clinic(clinic, procs, hist_dir, sched_dir)
     finally:
         codes = procs.stop_all()
@@ -119,22 +127,24 @@ def fault_clinic(tmp_path: Path) -> Iterator[_Clinic]:
     assert all(code == 0 for code in codes.values()), (codes, procs.log("history"))
 
 
+def _settles(trial: TrialResult) -> bool:
+    """Completed, or ended for good by the device's own safety; an abort a fault caused is run
+    again as `-r1`..."""
+    return trial.status == "completed" or not trial.abort_reason.startswith(RETRYABLE_ABORTS)
+
+
 def _run(fc: _Clinic, chaos: Callable[[ClinicClient], None]) -> list[TrialResult]:
-    """Run a session of `TRIALS` trials with `chaos` in a thread; check 0 lost, 0 duplicated."""
-    plan = SessionPlan(
-        session_id="s-disk",
-        patient_id=PATIENT.patient_id,
-        station_id="td1",
-        task="tracking",
-        mode="position_adaptive",
-        trials=TRIALS,
-        trial_duration_s=40.0,
-        seed=3,
-    )
+    """Run a clinic session with `chaos` in a thread; check 0 lost, 0 duplicated."""
+    plan = ClinicSessionPlan(
+        session_id="s-disk", patients=tuple(p.patient_id for p in PATIENTS), stations=STATIONS,
+        tasks=("theradrive/tracking",), practice_trials=PRACTICE, test_trials=1,
+        trial_duration_s=40.0, seed=3,
+    )  # fmt: skip
     failures: list[BaseException] = []
     with open_session(fc.clinic, "coordinator.test", wait_s=30) as session:
         client = ClinicClient(session, fc.clinic.name)
-        client.wait_until_alive({"history/main", "scheduler/main", "station/td1"}, 120)
+        alive = {"history/main", "scheduler/main"} | {f"station/{sid}" for sid in STATIONS}
+        client.wait_until_alive(alive, 120)
 
         def guarded() -> None:
             try:
@@ -152,14 +162,19 @@ def _run(fc: _Clinic, chaos: Callable[[ClinicClient], None]) -> list[TrialResult
             raise failures[0]
         assert outcome.final is not None and outcome.final.event == "completed", fc.events[-3:]
         trials = outcome.trials
-        # 0 lost: every trial the station filed (heard live) is in the history, as filed.
+        # 0 lost: every trial a station filed (heard live) is in the history, as filed, and
+        # every planned trial of each patient settled.
         stored = {t.trial_id: t for t in trials}
         assert all(stored.get(t.trial_id) == t for t in fc.results), "a filed trial is missing"
-        assert sorted(t.trial_index for t in trials) == list(range(TRIALS))
-        # 0 duplicated: one stored trial per trial id and per planned trial.
-        assert not [tid for tid, n in Counter(t.trial_id for t in trials).items() if n > 1]
-        assert any(t.status == "completed" for t in trials)
-        wait_for(lambda: fc.pending() == (0, 0), 30, "the station's outbox to drain")
+        for patient in PATIENTS:
+            settled = Counter(
+                t.trial_index for t in trials if t.patient_id == patient.patient_id and _settles(t)
+            )
+            # 0 duplicated: each planned trial settled once, one stored trial per id.
+            assert sorted(settled) == list(range(PER_PATIENT)), (patient.patient_id, settled)
+            assert set(settled.values()) == {1}, settled
+        assert len(stored) == len(trials)
+        wait_for(lambda: fc.pending() == (0, 0), 30, "the stations' outboxes to drain")
         assert fc.procs.procs["history"].poll() is None, "the history service exited"
         return list(trials)
 
@@ -175,9 +190,9 @@ def _heal_and_time(fc: _Clinic, heal: Callable[[], None]) -> None:
 def _see(fc: _Clinic, client: ClinicClient) -> None:
     """What a coordinator sees while the fault lasts."""
     statuses = client.station_statuses(listen_s=0.5)
-    fc.seen["pending_results"] = statuses["td1"].pending_results
+    fc.seen["pending_results"] = sum(statuses[sid].pending_results for sid in STATIONS)
     try:
-        history = client.history(PATIENT.patient_id)
+        history = client.history(PATIENTS[0].patient_id)
         fc.seen["history_answer"] = f"served, {len(history.trials)} trials"
     except GymError as err:
         fc.seen["history_answer"] = str(err)
@@ -200,7 +215,7 @@ def test_the_history_disk_full_then_freed_loses_no_trial(fault_clinic: _Clinic) 
     fc = fault_clinic
 
     def chaos(client: ClinicClient) -> None:
-        wait_for(fc.started(1), 120, "trial 1 to start")
+        wait_for(fc.filed(1), 120, "a trial filed")
         filler = _fill(fc.hist_dir)
         wait_for(lambda: "history storage fault" in fc.procs.log("history"), 120, "the fault")
         wait_for(lambda: fc.pending()[0] >= 1, 60, "a result waiting in the outbox")
@@ -222,7 +237,7 @@ def test_the_history_starting_on_a_read_only_disk_serves_errors_until_it_is_writ
     fc = fault_clinic
 
     def chaos(client: ClinicClient) -> None:
-        wait_for(fc.started(1), 120, "trial 1 to start")
+        wait_for(fc.filed(1), 120, "a trial filed")
         try:
             _mount("-o", "remount,ro", str(fc.hist_dir))
         except subprocess.CalledProcessError as err:
@@ -251,13 +266,15 @@ def test_the_history_starting_on_a_read_only_disk_serves_errors_until_it_is_writ
 def test_the_scheduler_disk_full_then_freed_loses_no_trial_nor_session_event(
     fault_clinic: _Clinic,
 ) -> None:
+    # A clinic session's scheduler writes its disk at the patients' ends: their "completed"
+    # events and the session's outcome meet the full disk.
     fc = fault_clinic
 
     def chaos(_client: ClinicClient) -> None:
-        wait_for(fc.started(1), 120, "trial 1 to start")
+        wait_for(fc.filed(1), 120, "a trial filed")
         filler = _fill(fc.sched_dir)
-        wait_for(lambda: "scheduler storage fault" in fc.procs.log("scheduler"), 120, "the fault")
-        wait_for(fc.started(3), 200, "trial 3 to start")  # its events held in memory
+        wait_for(lambda: "scheduler storage fault" in fc.procs.log("scheduler"), 300, "the fault")
+        time.sleep(3.0)  # several resends and retries meet the full disk
         filler.unlink()
         healed_at = time.monotonic()
         wait_for(lambda: "scheduler storage recovered" in fc.procs.log("scheduler"), 30, "recovery")
@@ -280,6 +297,10 @@ def test_the_scheduler_disk_full_then_freed_loses_no_trial_nor_session_event(
         30,
         "the scheduler's outbox to empty",
     )
+    # The outcome the full disk refused was written once it healed: no restart resumes it.
+    with sqlite3.connect(fc.sched_dir / "sessions.sqlite") as db:
+        rows = db.execute("SELECT running, outcome FROM sessions WHERE session_id = 's-disk'")
+        assert rows.fetchall() == [(0, "completed")]
     log = fc.procs.log("scheduler")
     assert "database or disk is full" in log, log
     print(f"\nMEASURED scheduler disk full: {_short(fc.seen)}")
@@ -291,9 +312,13 @@ def test_a_station_raw_folder_read_only_files_its_trials_without_raw_data(
     fc = fault_clinic
 
     def chaos(_client: ClinicClient) -> None:
-        wait_for(fc.started(1), 120, "trial 1 to start")
+        wait_for(fc.filed(1), 120, "a trial filed")
         _mount("-t", "tmpfs", "-o", "ro,size=1m", "tmpfs", str(fc.raw_dir))
-        wait_for(fc.started(3), 200, "trial 3 to start")
+        wait_for(
+            lambda: any(t.station_id == "td1" and t.raw_error for t in fc.results),
+            200,
+            "td1 to file a trial without its raw file",
+        )
         _umount(fc.raw_dir)
 
     trials = _run(fc, chaos)
@@ -301,7 +326,8 @@ def test_a_station_raw_folder_read_only_files_its_trials_without_raw_data(
     assert missing, "no trial met the read-only raw folder"
     assert all(t.raw_data_path == "" and t.raw_sha256 is None for t in missing)
     assert all("Read-only file system" in t.raw_error for t in missing), missing[0].raw_error
+    assert {t.station_id for t in missing} == {"td1"}  # the others' raw folders were fine
     kept = [t for t in trials if not t.raw_error]
     assert kept and all(Path(t.raw_data_path).exists() and t.raw_sha256 for t in kept)
-    assert "raw data not saved" in fc.procs.log("station")
+    assert "raw data not saved" in fc.procs.log("td1")
     print(f"\nMEASURED raw ro: {len(missing)} of {len(trials)} trials filed without raw data")
