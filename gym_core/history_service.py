@@ -29,8 +29,10 @@ its database by itself (`HistoryStore`), so the first resend after the fault cle
 from __future__ import annotations
 
 import logging
+import queue
 import threading
-import time
+from collections.abc import Callable
+from typing import Any
 
 import zenoh
 
@@ -62,6 +64,7 @@ from .history import HistoryStore, UnreadableRecordError
 from .history_health import StorageHealth
 from .history_parts import HistoryParts
 from .history_records import answer_records
+from .inbox import Inbox
 from .patient_registry import REGISTRY_REQUESTS, answer
 
 __all__ = ["HistoryService"]
@@ -80,31 +83,29 @@ class HistoryService:
         #: Where the raw files of stations on this computer are (`records` serves them).
         self._data_dir = clinic.data_dir
         self.rejections = RejectionCounter("history")
-        fifo = zenoh.handlers.FifoChannel
-        self._commanded = session.declare_queryable(keys.commanded, fifo(4096))
-        self._trials = session.declare_subscriber(keys.station("*", "trial"), fifo(4096))
-        self._events = session.declare_subscriber(keys.station("*", "event"), fifo(1024))
-        self._sessions = session.declare_subscriber(keys.session_events, fifo(1024))
-        self._queries = session.declare_queryable(keys.patient("*", "history"), fifo(256))
-        self._records = session.declare_queryable(keys.patient("*", "record"), fifo(256))
-        self._registry = session.declare_queryable(keys.patients, fifo(256))
-        self._record_pages = session.declare_queryable(keys.records, fifo(256))
-        self._estops = session.declare_subscriber(keys.estop_commands, fifo(256))
-        self._estop_queries = session.declare_queryable(keys.estop_state, fifo(256))
-        self._token = session.liveliness().declare_token(keys.alive("history", "main"))
-        #: Each channel and its handler, in the order `poll` drains them.
-        self._drains = (
-            (self._commanded, self._on_commanded),
-            (self._trials, self._on_trial),
-            (self._events, self._on_safety),
-            (self._sessions, self._on_session),
-            (self._queries, self._on_query),
-            (self._records, self._on_record),
-            (self._registry, self._on_registry),
-            (self._record_pages, self._on_records),
-            (self._estops, self._on_estop),
-            (self._estop_queries, self._on_estop_query),
+        self._inbox = Inbox()
+        subscriber, queryable = session.declare_subscriber, session.declare_queryable
+        # Each kind, its queue's capacity and its handler, in the order `poll` drains them.
+        # Commanded trials first: a result published right after its command finds it here.
+        kinds = (
+            (queryable, keys.commanded, 4096, self._on_commanded),
+            (subscriber, keys.station("*", "trial"), 4096, self._on_trial),
+            (subscriber, keys.station("*", "event"), 1024, self._on_safety),
+            (subscriber, keys.session_events, 1024, self._on_session),
+            (queryable, keys.patient("*", "history"), 256, self._on_query),
+            (queryable, keys.patient("*", "record"), 256, self._on_record),
+            (queryable, keys.patients, 256, self._on_registry),
+            (queryable, keys.records, 256, self._on_records),
+            (subscriber, keys.estop_commands, 256, self._on_estop),
+            (queryable, keys.estop_state, 256, self._on_estop_query),
         )
+        self._declared: list[object] = []  # kept: a dropped handle is undeclared
+        self._drains: list[tuple[queue.Queue[Any], Callable[[Any], None]]] = []
+        for declare, key, capacity, handle in kinds:
+            arrive, items = self._inbox.queue(capacity)
+            self._declared.append(declare(key, arrive))
+            self._drains.append((items, handle))
+        self._token = session.liveliness().declare_token(keys.alive("history", "main"))
         self.stored = 0
         self.duplicates = 0
         #: Copies of stored trials received with other content (each kept and acknowledged).
@@ -114,17 +115,16 @@ class HistoryService:
             self.storage.failed(HistoryError(store.fault))
 
     def serve(self, stop: threading.Event) -> None:
-        """Drain the subscriptions until `stop` is set."""
+        """Handle what arrives, as it arrives, until `stop` is set (seen within 0.1 s)."""
         while not stop.is_set():
-            if not self.poll():
-                time.sleep(0.002)
+            self._inbox.wait(0.1)
+            self.poll()
 
     def poll(self) -> bool:
         """Handle whatever is waiting; True if anything was."""
         busy = False
-        # Commanded trials first: a result published right after its command finds it here.
-        for channel, handle in self._drains:
-            while (item := channel.try_recv()) is not None:
+        for items, handle in self._drains:
+            while (item := self._inbox.drain(items)) is not None:
                 handle(item)
                 busy = True
         return busy
