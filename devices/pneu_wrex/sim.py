@@ -106,6 +106,7 @@ class PneuWrexSim(Device):
         data = self._data
         self._physics = (self._model._address, data._address, self._substeps)
         self._arrays = (data.qpos, data.qvel, data.qfrc_applied, data.actuator_force)
+        self._ctrl = data.ctrl  # each `data.ctrl` builds a new array object: 0.15 us a tick
         self._address = np.array(qadr + vadr + act, dtype=np.int64)
         self._work = np.zeros(DEVICE_WORK_SIZE)
         self._measurement = self._work[MEASUREMENT]
@@ -202,7 +203,7 @@ class PneuWrexSim(Device):
     def apply(self, command: np.ndarray) -> None:
         """Desired robot force [fx, fy, fz] (N); ignored in the safe state."""
         if not self._safe:
-            self._data.ctrl[self._act] = command
+            self._ctrl[self._act] = command
 
     def advance(self) -> None:
         """One control period: arm and human forces held, physics substeps, NaN check."""
@@ -224,7 +225,7 @@ class PneuWrexSim(Device):
     def enter_safe_state(self) -> None:
         """Zero assistance (command and pressurised force vented to zero); idempotent."""
         self._safe = True
-        self._data.ctrl[self._act] = 0.0
+        self._ctrl[self._act] = 0.0
         self._data.act[:] = 0.0
 
     @property

@@ -109,14 +109,42 @@ def fit_first_order(time_s: np.ndarray, value: np.ndarray) -> tuple[float, float
 
     For each τ on a 1-s grid from 1 to 2000 s, v_ss has a closed form; the best τ is kept.
     """
+    taus = np.arange(1.0, 2000.0, 1.0)
     best = (math.inf, 0.0, 0.0)
-    for tau in np.arange(1.0, 2000.0, 1.0):
+    # Fitting all 1999 τ so, two threaded BLAS dot products each, cost 5-10 s of CPU a trial:
+    # only the few τ that can be the best are fitted here, in grid order, as before.
+    for tau in taus[_fit_candidates(time_s, value, taus)]:
         basis = 1.0 - np.exp(-time_s / tau)
         v_ss = float(basis @ value / (basis @ basis))
         residual = float(np.sum((value - v_ss * basis) ** 2))
         if residual < best[0]:
             best = (residual, float(tau), v_ss)
     return best[1], best[2]
+
+
+def _fit_candidates(time_s: np.ndarray, value: np.ndarray, taus: np.ndarray) -> np.ndarray:
+    """Mask of the `taus` whose least-squares residual may be the smallest.
+
+    The residual is Σv² − (b·v)²/(b·b) for the basis b of each τ, here summed for blocks of τ in
+    another order than `fit_first_order` sums it; the two differ by rounding, a few n·ε·Σv² at
+    most (4e-14·Σv² measured at 60 000 samples), so every τ within a far wider margin of the
+    smallest is kept, and so is any τ whose residual is not a finite number. The residuals of
+    neighbouring τ differ by 1e-6·Σv² and more in the §4.1 fits: one τ or two are kept.
+    """
+    negative_t = -np.ascontiguousarray(time_s, dtype=float)
+    contiguous = np.ascontiguousarray(value, dtype=float)
+    sum_v2 = float(contiguous @ contiguous)
+    residuals = np.empty(len(taus))
+    for start in range(0, len(taus), 64):  # 64 bases of 60 000 samples: 30 MB at a time
+        block = taus[start : start + 64]
+        bases = 1.0 - np.exp(negative_t[None, :] / block[:, None])
+        dot_bv = np.einsum("ij,j->i", bases, contiguous)
+        dot_bb = np.einsum("ij,ij->i", bases, bases)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            residuals[start : start + 64] = sum_v2 - dot_bv * dot_bv / dot_bb
+    finite = residuals[np.isfinite(residuals)]
+    margin = max(1e-9, 64 * len(contiguous) * np.finfo(float).eps) * sum_v2
+    return ~(residuals > np.min(finite, initial=math.inf) + margin)
 
 
 def _rms(rows: np.ndarray, start_s: float, stop_s: float) -> float:

@@ -277,4 +277,5 @@ class TheradriveSim(Device):
     @property
     def limiter_deflection_rad(self) -> float:
         """Gearbox-output angle minus crank angle."""
-        return float(self._data.qpos[self._rotor_q] - self._data.qpos[self._crank_q])
+        qpos = self._arrays[0]  # read every tick: `data.qpos` would build a new array object
+        return float(qpos[self._rotor_q] - qpos[self._crank_q])
