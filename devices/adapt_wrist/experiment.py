@@ -427,7 +427,10 @@ def run_adapt_experiment(
         plots.plot_velocity_slice(
             out_dir / f"{task}_velocity_slice.png", task, model, rec, angle, half
         )
-    sweeps = {task: init_d_sweep(task, _INIT_D_FACTORS, seed) for task in _PAPER_FIELDS}
+    sweeps = {
+        task: init_d_sweep(task, _INIT_D_FACTORS, seed, shipped=trained[task][0])
+        for task in _PAPER_FIELDS
+    }
     shipped = {task: TRAINING[task].init_d_per_rad2 for task in _PAPER_FIELDS}
     plots.plot_init_d_sweep(out_dir / "init_d_sweep.png", sweeps, _PAPER_FIELDS, shipped)
     report_progress("rendering", 0.1)

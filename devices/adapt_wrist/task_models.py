@@ -161,19 +161,26 @@ def train_task_models(seed: int = 0) -> dict[str, tuple[TaskModel, Recording, fl
     return out
 
 
-def init_d_sweep(task: str, factors: tuple[float, ...], seed: int = 0) -> dict[str, list]:
+def init_d_sweep(
+    task: str, factors: tuple[float, ...], seed: int = 0, *, shipped: TaskModel | None = None
+) -> dict[str, list]:
     """Field count and held-out RMS (N·m) with init_D scaled by each factor, on one recording.
 
     Seed 000 gives neither init_D nor w_gen, and the field count follows init_D: a field is
     created where no field is activated above w_gen, so narrower initial fields mean more of
     them. The shuffles are the same for every factor (factor 1 is the shipped model).
+    `shipped`: `train_task_models(seed)`'s model of `task`, if the caller has it. Factor 1 is
+    that very fit (same recording, shuffles and settings), so it is taken instead of refit.
     """
     t = TRAINING[task]
     rec, rng = _recorded(task, seed)
     out: dict[str, list] = {"init_d_per_rad2": [], "fields": [], "heldout_rms_nm": []}
     for factor in factors:
         scaled = t.model_copy(update={"init_d_per_rad2": t.init_d_per_rad2 * factor})
-        model, _ = fit_task_model(rec, scaled, rng=copy.deepcopy(rng))
+        if factor == 1.0 and shipped is not None:
+            model = shipped
+        else:
+            model, _ = fit_task_model(rec, scaled, rng=copy.deepcopy(rng))
         out["init_d_per_rad2"].append(scaled.init_d_per_rad2)
         out["fields"].append(model.fields.n_fields)
         out["heldout_rms_nm"].append(heldout_rms_nm(model, rec, scaled))

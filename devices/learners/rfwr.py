@@ -282,13 +282,13 @@ class Rfwr:
         """Learn one sample: create, update and prune receptive fields (rules of [45])."""
         x_dep = np.asarray(x_dep, dtype=float)
         features = np.asarray(features, dtype=float)
-        if not (np.all(np.isfinite(x_dep)) and np.all(np.isfinite(features)) and np.isfinite(y)):
+        if not (np.isfinite(x_dep).all() and np.isfinite(features).all() and np.isfinite(y)):
             raise ValueError("RFWR sample must be finite")
         w = self.snapshot_weights(x_dep)
         if w.size == 0 or w.max() < self.params.w_gen:
             self._create(x_dep)
             w = self.snapshot_weights(x_dep)
-        active = np.flatnonzero(w > _ACTIVE_W)
+        active = (w > _ACTIVE_W).nonzero()[0]
         self._update_fields(active, w[active], x_dep, features, float(y))
         self._prune(self.snapshot_weights(x_dep))
 
@@ -322,50 +322,54 @@ class Rfwr:
     def _update_fields(
         self, idx: np.ndarray, w: np.ndarray, x_dep: np.ndarray, x: np.ndarray, y: float
     ) -> None:
+        # Training calls this some 10⁵ times on a few fields each: every array is gathered from
+        # the fields once and scattered back once (numpy's per-call cost is most of the time).
         prm, lam = self.params, self._lambda[idx]
-        P = self._p[idx]
-        e_cv = y - self._beta[idx] @ x
+        P, beta = self._p[idx], self._beta[idx]
+        e_cv = y - beta @ x
         px = P @ x
         denom = lam / w + px @ x
         P = (P - np.einsum("ki,kj->kij", px, px) / denom[:, None, None]) / lam[:, None, None]
         px_new = P @ x
-        beta = self._beta[idx] + (w * e_cv)[:, None] * px_new
+        beta = beta + (w * e_cv)[:, None] * px_new
         self._p[idx], self._beta[idx] = P, beta
         if prm.metric_rate > 0.0:
-            self._update_metric(idx, w, x_dep, x, y, e_cv, px_new, lam)
+            self._update_metric(idx, w, x_dep, x, y, e_cv, px_new, lam, beta)
         self._lambda[idx] = prm.forgetting_anneal * lam + (1.0 - prm.forgetting_anneal) * (
             prm.forgetting_final
         )
 
-    def _update_metric(self, idx, w, x_dep, x, y, e_cv, px, lam) -> None:
+    def _update_metric(self, idx, w, x_dep, x, y, e_cv, px, lam, beta) -> None:
         tr, prm = self._traces, self.params
         # Everything below is in rfwr.m's normalised units: errors / output_scale, and
         # x_dep / input_scale, so that M_n = M · input_scale. The features x need no scaling:
         # the leave-one-out error of a linear fit does not depend on their units.
         e_cv = e_cv / prm.output_scale
-        e = (y - self._beta[idx] @ x) / prm.output_scale
+        e = (y - beta @ x) / prm.output_scale
         h = np.clip(w * (px @ x), 0.0, 0.99)
-        tr["W"][idx] = lam * tr["W"][idx] + w
-        tr["E"][idx] = lam * tr["E"][idx] + w * e_cv**2
-        tr["E2"][idx] = lam * tr["E2"][idx] + w * e**2
-        W = tr["W"][idx]
+        e_cv2 = e_cv**2
+        W = lam * tr["W"][idx] + w
+        E = lam * tr["E"][idx] + w * e_cv2
+        E2 = lam * tr["E2"][idx] + w * e**2
+        tr["W"][idx], tr["E"][idx], tr["E2"][idx] = W, E, E2
+        H, R = tr["H"][idx], tr["R"][idx]
         # rfwr.m's transient multiplier (Σ w e² / Σ w e_cv²)⁴: ≈ 0 while a young field's E is
         # dominated by its first poor fits, → 1 once its fit has settled.
-        transient = (tr["E2"][idx] / (tr["E"][idx] + 1.0e-10)) ** 4
+        transient = (E2 / (E + 1.0e-10)) ** 4
         # dJ1/dw of the incremental leave-one-out cost of [45] (traces before this sample).
         dj_dw = (
-            -tr["E"][idx] / W**2
+            -E / W**2
             + (
-                e_cv**2
-                - 2.0 * e * np.einsum("ki,ki->k", px, tr["H"][idx])
-                - 2.0 * np.einsum("ki,kij,kj->k", px, tr["R"][idx], px)
+                e_cv2
+                - 2.0 * e * np.einsum("ki,ki->k", px, H)
+                - 2.0 * np.einsum("ki,kij,kj->k", px, R, px)
             )
             / W
         )
         # rfwr.m damps the H and R traces by the same multiplier.
         damped = transient * w * e_cv / (1.0 - h)
-        tr["H"][idx] = lam[:, None] * tr["H"][idx] + damped[:, None] * x
-        tr["R"][idx] = lam[:, None, None] * tr["R"][idx] + (
+        tr["H"][idx] = lam[:, None] * H + damped[:, None] * x
+        tr["R"][idx] = lam[:, None, None] * R + (
             (damped * w * e_cv)[:, None, None] * np.outer(x, x)[None]
         )
         M = self._m[idx] * self._input_scale
@@ -378,9 +382,10 @@ class Rfwr:
         # tests only shrinking steps; growing ones are tested too, as otherwise a too-large rate
         # narrows a field to a spike before it halves (α = 1e7 on sin 5x: D went to 6e6·init_d).
         too_big = np.abs(step) > 0.1 * np.abs(M).max(axis=1, keepdims=True)
-        rate[too_big] *= 0.5
-        step[too_big] = 0.0
-        self._rate[idx] = rate
+        if too_big.any():
+            rate[too_big] *= 0.5
+            step[too_big] = 0.0
+            self._rate[idx] = rate
         self._m[idx] = (M - step) / self._input_scale
 
     def _prune(self, w: np.ndarray) -> None:
