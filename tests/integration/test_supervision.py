@@ -1,5 +1,6 @@
 """Supervision faults over real Zenoh, each process its own `rehab-gym` subprocess on 127.0.0.1:
-the scheduler hung (SIGSTOP) for 10 s mid-trial, and a station whose wall clock jumps back."""
+the scheduler hung (SIGSTOP) for 10 s mid-trial, and a station whose wall clock jumps back an
+hour mid clinic session (two patients, three stations)."""
 
 from __future__ import annotations
 
@@ -13,12 +14,22 @@ import pytest
 
 from gym_core.bus import open_session
 from gym_core.client import ClinicClient
-from gym_core.clinic import run_session
+from gym_core.clinic import run_session, write_clinic_file
 from gym_core.clocks import CLOCK_OFFSET_ENV
 from gym_core.config import load_config
 from gym_core.demo import THERADRIVE_STROKE_ARM
 from gym_core.history import HistoryStore
-from protocols import ClinicKeys, PatientRecord, SafetyEvent, SessionEvent, SessionPlan, decode
+from protocols import (
+    ClinicKeys,
+    ClinicSessionPlan,
+    PatientRecord,
+    SafetyEvent,
+    SessionEvent,
+    SessionPlan,
+    TrialResult,
+    decode,
+)
+from scheduler.schedule import RETRYABLE_ABORTS
 
 from .procs import ClinicProcesses, wait_for
 
@@ -109,39 +120,78 @@ def test_a_scheduler_hung_mid_trial_puts_the_station_in_its_safe_state_in_bound(
     assert all(code == 0 for code in codes.values()), (codes, procs.log("scheduler"))
 
 
-def test_a_station_whose_wall_clock_jumps_back_keeps_its_trials_in_order(
-    clinic_file, tmp_path, monkeypatch
-):
-    clinic, procs = _clinic(clinic_file, tmp_path, clock="fast")
-    plan = _plan("s-jump", trials=4, duration_s=20.0)
-    events: list[SessionEvent] = []
+#: The clock-jump clinic: two patients on three stations, as every fault test of issue 12.
+JUMP_STATIONS = ("td1", "td2", "td3")
+JUMP_PATIENTS = (
+    PatientRecord(patient_id="p-jump-1", fugl_meyer=29, simulation=THERADRIVE_STROKE_ARM),
+    PatientRecord(patient_id="p-jump-2", fugl_meyer=40, simulation=THERADRIVE_STROKE_ARM),
+)
+
+
+def test_a_station_whose_wall_clock_jumps_back_keeps_its_trials_in_order(tmp_path, monkeypatch):
+    config = write_clinic_file(
+        tmp_path / "clinic", name="jump", stations=[(sid, "theradrive") for sid in JUMP_STATIONS]
+    )
+    clinic = load_config(config)
+    with HistoryStore(clinic.history_path) as store:
+        for patient in JUMP_PATIENTS:
+            store.put_patient(patient)
+    procs = ClinicProcesses(config, tmp_path / "logs")
+    procs.start_core()
+    for sid in JUMP_STATIONS:
+        procs.start(sid, "station", "run", sid)
+    practice = 4
+    plan = ClinicSessionPlan(
+        session_id="s-jump", patients=tuple(p.patient_id for p in JUMP_PATIENTS),
+        stations=JUMP_STATIONS, tasks=("theradrive/tracking",), practice_trials=practice,
+        test_trials=1, trial_duration_s=20.0, seed=3,
+    )  # fmt: skip
+    heard: list[TrialResult] = []
 
     def jump_the_clock() -> None:
-        # The station's host steps its clock back an hour between trials 1 and 2 (it
-        # restarts with the new time, as after a reboot with a bad clock).
-        wait_for(lambda: sum(e.event == "trial_started" for e in events) >= 2, 120, "trial 1")
-        station = procs.procs.pop("station")
+        # td1's host steps its clock back an hour mid-session (the station restarts with the
+        # new time, as after a reboot with a bad clock).
+        wait_for(lambda: sum(t.station_id == "td1" for t in heard) >= 1, 120, "a td1 trial")
+        station = procs.procs.pop("td1")
         station.send_signal(signal.SIGTERM)
         station.wait(timeout=30)
         monkeypatch.setitem(os.environ, CLOCK_OFFSET_ENV, "-3600")
-        procs.start("station", "station", "run", "td1")
+        procs.start("td1", "station", "run", "td1")
 
     try:
         with open_session(clinic, "coordinator.test", wait_s=30) as session:
             client = ClinicClient(session, clinic.name)
-            client.wait_until_alive({"history/main", "scheduler/main", "station/td1"}, 120)
+            alive = {"history/main", "scheduler/main"} | {f"station/{s}" for s in JUMP_STATIONS}
+            client.wait_until_alive(alive, 120)
             chaos = threading.Thread(target=jump_the_clock, daemon=True)
             chaos.start()
-            outcome = run_session(client, plan, on_event=events.append, timeout_s=200)
-            chaos.join(timeout=15)
-            _check_once_each(outcome, plan)
-            trials = outcome.trials
-            stamps = [t.ended_at for t in trials]
+            outcome = run_session(client, plan, on_trial=heard.append, timeout_s=300)
+            chaos.join(timeout=30)
+            assert outcome.final is not None and outcome.final.event == "completed"
+            for patient in JUMP_PATIENTS:
+                history = client.history(patient.patient_id, session_id="s-jump").trials
+                settled = Counter(
+                    t.trial_index
+                    for t in history
+                    if t.status == "completed" or not t.abort_reason.startswith(RETRYABLE_ABORTS)
+                )
+                assert sorted(settled) == list(range(practice + 2)), settled  # none lost
+                assert set(settled.values()) == {1}  # none twice
+                # Each station's trials in the history are in the order it ran them, whatever
+                # its clock said: by its sequence number.
+                for sid in JUMP_STATIONS:
+                    seqs = [t.station_seq for t in history if t.station_id == sid]
+                    assert None not in seqs and seqs == sorted(seqs), (sid, seqs)
+                # Across stations the history interleaves by each station's end stamp: the
+                # trials td1 ran after the jump come before other stations' earlier ones. How
+                # many places the history moved, for the record (RELIABILITY.md, not yet).
+                ran = [t.trial_id for t in heard if t.patient_id == patient.patient_id]
+                kept = [t.trial_id for t in history if t.trial_id in ran]
+                moved = sum(a != b for a, b in zip(ran, kept, strict=True))
+                print(f"CLOCK-JUMP {patient.patient_id}: {moved} of {len(ran)} trials moved")
+            jumped = [t for t in heard if t.station_id == "td1"]
+            stamps = [t.ended_at for t in jumped]
             assert stamps != sorted(stamps), "the clock never jumped back"
-            seqs = [t.station_seq for t in trials]
-            assert None not in seqs and seqs == sorted(seqs), trials
-            completed = [t.trial_index for t in trials if t.status == "completed"]
-            assert completed == sorted(completed)
     finally:
         codes = procs.stop_all()
     assert all(code in (0, None) for code in codes.values()), codes
