@@ -292,6 +292,7 @@ class StationRuntime:
             pending_results=len(self._outbox),
             storage_fault=self._outbox.fault,
             link=self._driver.device.link_counters(),
+            sent_at=utc_now(),
         )
         self._pub_status.put(encode(status))
 

@@ -16,10 +16,13 @@ from protocols import (
     TrialResult,
 )
 
+from .clocks import wall_now
 from .config import ClinicConfig
 
 __all__ = [
+    "CLOCK_SHOWN_S",
     "assessments_table",
+    "clock_offsets",
     "patient_table",
     "patients_table",
     "schedule_table",
@@ -75,19 +78,38 @@ def schedule_table(schedule: PatientSchedule) -> Table:
     return table
 
 
+#: A station clock this far from the reader's is shown: its trials are misplaced among other
+#: stations' in a patient's history by about as much (RELIABILITY.md, not yet).
+CLOCK_SHOWN_S = 2.0
+
+
+def clock_offsets(statuses: Mapping[str, StationStatus]) -> dict[str, float | None]:
+    """How far ahead of this computer's clock each station's was (None: an older station)."""
+    now = wall_now()
+    return {sid: s.clock_offset_s(now) for sid, s in statuses.items()}
+
+
+def _clock(offset_s: float | None) -> str:
+    if offset_s is None or abs(offset_s) < CLOCK_SHOWN_S:
+        return ""
+    return f"{abs(offset_s):.0f} s {'ahead' if offset_s > 0 else 'behind'}"
+
+
 def status_table(
     clinic: ClinicConfig, statuses: Mapping[str, StationStatus], alive: set[str]
 ) -> Table:
-    """One row per configured station: up or not, state, patient, task, difficulty, health."""
+    """One row per configured station: up or not, state, patient, task, difficulty, health,
+    and its clock if it is off from this computer's."""
     table = Table(
         "station", "device", "up", "state", "patient", "task", "difficulty", "overruns",
-        "rejected", "unacked", title=f"clinic {clinic.name}",
+        "rejected", "unacked", "clock", title=f"clinic {clinic.name}",
     )  # fmt: skip
+    offsets = clock_offsets(statuses)
     for station in clinic.stations:
         s = statuses.get(station.id)
         up = "yes" if f"station/{station.id}" in alive else "NO"
         if s is None:
-            table.add_row(station.id, station.device, up, "-", "", "", "", "", "", "")
+            table.add_row(station.id, station.device, up, "-", "", "", "", "", "", "", "")
             continue
         difficulty = "" if s.difficulty is None else f"{s.difficulty:.2f}"
         link = f" (link: {faults})" if (faults := s.link_faults()) else ""
@@ -96,6 +118,7 @@ def status_table(
             str(s.loop_overruns),
             str(s.rejected_messages) + link,
             str(s.pending_results) + (f" (disk: {s.storage_fault})" if s.storage_fault else ""),
+            _clock(offsets[station.id]),
         )  # fmt: skip
     return table
 

@@ -8,6 +8,7 @@ Batched 1 kHz telemetry is not here: it travels as binary frames (`protocols.tel
 from __future__ import annotations
 
 from collections.abc import Mapping
+from datetime import datetime
 from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, StringConstraints, model_validator
@@ -89,6 +90,17 @@ class StationStatus(Message):
     #: What the station's device link counted since it opened (`devices.link.wire.LinkStats`:
     #: sent, received, corrupt, unauthenticated, ...); empty for a device in its own process.
     link: dict[str, float] = Field(default_factory=dict)
+    #: The station's wall clock when it published this (ISO 8601): a reader compares it with
+    #: its own to see a station whose clock is off, which misplaces its trials among other
+    #: stations' in a patient's history (they are interleaved by each station's end stamp).
+    sent_at: str = ""
+
+    def clock_offset_s(self, now: datetime) -> float | None:
+        """How far ahead of `now` the station's clock was when it sent this (None: no stamp)."""
+        try:
+            return (datetime.fromisoformat(self.sent_at) - now).total_seconds()
+        except (ValueError, TypeError):
+            return None
 
     def link_faults(self) -> str:
         """The link's fault counters that are not zero, as "lost 3, unauthenticated 1"."""

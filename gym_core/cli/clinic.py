@@ -84,7 +84,7 @@ def clinic_down(config: ConfigOpt = DEFAULT_CONFIG) -> None:
 def clinic_status(config: ConfigOpt = DEFAULT_CONFIG, as_json: JsonOpt = False) -> None:
     """Every station: its state, patient, task and difficulty, and its health."""
     from ..client import ClinicClient
-    from ..tables import status_table
+    from ..tables import clock_offsets, status_table
 
     clinic = load_config(config)
     with coordinator_session(clinic) as zsession:
@@ -93,6 +93,12 @@ def clinic_status(config: ConfigOpt = DEFAULT_CONFIG, as_json: JsonOpt = False) 
         statuses = client.station_statuses()
     if as_json:
         stations = {sid: s.model_dump() for sid, s in statuses.items()}
-        print(json.dumps({"alive": sorted(alive), "stations": stations}, indent=2))
+        offsets = clock_offsets(statuses)
+        print(
+            json.dumps(
+                {"alive": sorted(alive), "stations": stations, "clock_offset_s": offsets},
+                indent=2,
+            )
+        )
         return
     console.print(status_table(clinic, statuses, alive))

@@ -19,6 +19,7 @@ from gym_core.clocks import CLOCK_OFFSET_ENV
 from gym_core.config import load_config
 from gym_core.demo import THERADRIVE_STROKE_ARM
 from gym_core.history import HistoryStore
+from gym_core.tables import CLOCK_SHOWN_S, clock_offsets
 from protocols import (
     ClinicKeys,
     ClinicSessionPlan,
@@ -192,6 +193,10 @@ def test_a_station_whose_wall_clock_jumps_back_keeps_its_trials_in_order(tmp_pat
             jumped = [t for t in heard if t.station_id == "td1"]
             stamps = [t.ended_at for t in jumped]
             assert stamps != sorted(stamps), "the clock never jumped back"
+            # What the coordinator sees (`clinic status`): td1's clock an hour behind.
+            offsets = clock_offsets(client.station_statuses(listen_s=0.5))
+            assert -3610 < offsets["td1"] < -3590, offsets  # type: ignore[operator]
+            assert abs(offsets["td2"]) < CLOCK_SHOWN_S, offsets  # type: ignore[arg-type]
     finally:
         codes = procs.stop_all()
     assert all(code in (0, None) for code in codes.values()), codes
