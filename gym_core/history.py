@@ -35,7 +35,7 @@ from .history_rows import (
     valid_rows,
 )
 from .history_schema import is_storage_fault, open_history_db
-from .trial_order import in_trial_order
+from .trial_order import in_trial_order, order_key
 
 __all__ = ["HistoryStore", "StoreOutcome", "UnreadableRecordError"]
 
@@ -188,7 +188,8 @@ class HistoryStore(PatientRows, EventRows, TrialOrder):
             return "conflict"
         db.execute(
             "INSERT INTO trials (trial_id, session_id, patient_id, device_kind, status, "
-            "ended_at, result, station_id, run_seq) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+            "ended_at, result, station_id, run_seq, placed_by) "
+            "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
             (
                 result.trial_id,
                 result.session_id,
@@ -199,6 +200,7 @@ class HistoryStore(PatientRows, EventRows, TrialOrder):
                 content,
                 result.station_id,
                 run_seq(result),
+                order_key(result),
             ),
         )
         if result.status == "completed" and result.learned_state:
@@ -230,21 +232,24 @@ class HistoryStore(PatientRows, EventRows, TrialOrder):
     def record_commanded(self, trial: CommandedTrial) -> CommandedTrial:
         """Keep a trial the scheduler commanded; the first word on a trial id stands.
 
-        Returns what is kept, so the caller sees when a later copy disagrees with it.
+        Returns what is kept, so the caller sees when a later copy disagrees with it, with
+        this announcement's number (`order_seq`: one counter for the clinic). Each
+        announcement gets the next number: a trial announced again, because its station did
+        not take it the first time, is placed where it ran, not where it was first meant to.
         """
-        self._write(
-            "INSERT OR IGNORE INTO commanded_trials VALUES (?, ?, ?, ?)",
-            (
-                trial.trial_id,
-                trial.station_id,
-                trial.patient_id,
-                readable(trial, f"commanded trial {trial.trial_id}"),
-            ),
-        )
+        record = readable(trial, f"commanded trial {trial.trial_id}")
+        with self._transaction(f"cannot record commanded trial {trial.trial_id}") as db:
+            db.execute(
+                "INSERT OR IGNORE INTO commanded_trials VALUES (?, ?, ?, ?)",
+                (trial.trial_id, trial.station_id, trial.patient_id, record),
+            )
+            number = db.execute(
+                "INSERT INTO command_numbers (trial_id) VALUES (?)", (trial.trial_id,)
+            ).lastrowid
         kept = self.commanded(trial.trial_id)
         if kept is None:
             raise HistoryError(f"commanded trial {trial.trial_id} was not kept")
-        return kept
+        return kept.model_copy(update={"order_seq": number})
 
     def commanded(self, trial_id: str) -> CommandedTrial | None:
         """The commanded trial of this id, if the scheduler announced one."""
@@ -253,6 +258,15 @@ class HistoryStore(PatientRows, EventRows, TrialOrder):
         )
         found = valid_rows(rows, CommandedTrial, "commanded_trials", [])
         return found[0] if found else None
+
+    def was_numbered(self, trial_id: str, order_seq: int) -> bool:
+        """Whether the history gave `order_seq` to an announcement of `trial_id`."""
+        return bool(
+            self._read(
+                "SELECT 1 FROM command_numbers WHERE trial_id = ? AND order_seq = ?",
+                (trial_id, order_seq),
+            )
+        )
 
     def trials(
         self, patient_id: str, *, session_id: str | None = None, through: int | None = None

@@ -2,13 +2,14 @@
 index: a history is read for the trials it is asked for, never whole to be sorted first.
 
 The order is `gym_core.trial_order`'s, by the same merge (`heapq.merge` of the stations' runs,
-each in its sequence order, by `(ended_at, station_id)`), each run read from the index as far
-as the merge needs it. A later part takes the merge up after a trial X: X's run right after it,
+each in its sequence order, by `(placed_by, station_id)`: `placed_by` is the trial's
+`trial_order.order_key`, kept in a column), each run read from the index as far as the merge
+needs it. A later part takes the merge up after a trial X: X's run right after it,
 every other run at its first trial the merge had not taken. The merge takes the lowest head;
-a trial that ended before an earlier one of its run waits for that one, as if it had ended when
-the latest trial of its run up to it did (its `ran_by`, which never falls along a run). So the
+a trial placed before an earlier one of its run waits for that one, as if it were placed where
+the latest trial of its run up to it is (its `ran_by`, which never falls along a run). So the
 merge took every trial of another station whose `ran_by` is below X's (or equal to it, for a
-station that sorts before X's): its run up to the first trial that ended after X's `ran_by` (or
+station that sorts before X's): its run up to the first trial placed after X's `ran_by` (or
 at it). `tests/property/test_history_order_props.py` checks the two orders agree.
 
 A mixin of `HistoryStore` (`gym_core.history`), which gives it `_read`.
@@ -32,7 +33,7 @@ __all__ = ["TrialOrder", "run_seq", "trials_where"]
 _RUN = "(run_seq, ended_at, trial_id)"
 _RUN_ORDER = "ORDER BY run_seq, ended_at, trial_id"
 
-#: A trial as the merge sees it: ended_at, station, trial id, row.
+#: A trial as the merge sees it: placed_by, station, trial id, row.
 _Placed = tuple[str, str, str, int]
 #: Completed trials of a station read at a time, the latest first, for the learned state.
 _LEARNING_PAGE = 8
@@ -117,7 +118,7 @@ class TrialOrder:
             past = ">" if other < station else ">="
             first = self._read(
                 f"SELECT run_seq, ended_at, trial_id FROM trials WHERE {where} "
-                f"AND station_id = ? AND ended_at {past} ? {_RUN_ORDER} LIMIT 1",
+                f"AND station_id = ? AND placed_by {past} ? {_RUN_ORDER} LIMIT 1",
                 (*args, other, ran_by),
             )
             if first:
@@ -127,10 +128,10 @@ class TrialOrder:
     def _ran_by(
         self, where: str, args: tuple[str | int, ...], station: str, place: tuple[Any, ...]
     ) -> str:
-        """The latest end of a station's trials up to `place` in its run: a pass over that
-        much of the index (its smallest entries), reading no result."""
+        """The latest `placed_by` of a station's trials up to `place` in its run: a pass over
+        that much of the index (its smallest entries), reading no result."""
         ((ran_by,),) = self._read(
-            f"SELECT max(ended_at) FROM trials WHERE {where} AND station_id = ? "
+            f"SELECT max(placed_by) FROM trials WHERE {where} AND station_id = ? "
             f"AND {_RUN} <= (?, ?, ?)",
             (*args, station, *place),
         )
@@ -150,11 +151,11 @@ class TrialOrder:
         while True:
             since = f" AND {_RUN} {compare} (?, ?, ?)" if start else ""
             rows = self._read(
-                f"SELECT rowid, trial_id, run_seq, ended_at FROM trials WHERE {where} "
+                f"SELECT rowid, trial_id, run_seq, ended_at, placed_by FROM trials WHERE {where} "
                 f"AND station_id = ?{since} {_RUN_ORDER} LIMIT ?",
                 (*args, station, *start, page),
             )
-            yield from ((ended_at, station, trial_id, row) for row, trial_id, _s, ended_at in rows)
+            yield from ((placed, station, trial_id, row) for row, trial_id, *_r, placed in rows)
             if len(rows) < page:
                 return
             start, compare = (rows[-1][2], rows[-1][3], rows[-1][1]), ">"

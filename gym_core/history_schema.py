@@ -105,6 +105,20 @@ _MIGRATIONS: dict[int, tuple[str, ...]] = {
         "CREATE INDEX trials_in_order ON trials (patient_id, station_id, run_seq, ended_at, "
         "trial_id, session_id, device_kind, status)",
     ),
+    # 3 -> 4: trials of different stations are placed by the history's number for the
+    # command the station ran, on no clock (`trial_order.order_key`, the `placed_by` column;
+    # every announcement of a command gets the next number, `command_numbers`); rows stored
+    # before carry none, and keep their place by their end stamp.
+    3: (
+        "CREATE TABLE command_numbers (order_seq INTEGER PRIMARY KEY AUTOINCREMENT, "
+        "trial_id TEXT NOT NULL)",
+        "CREATE INDEX command_numbers_by_trial ON command_numbers (trial_id, order_seq)",
+        "ALTER TABLE trials ADD COLUMN placed_by TEXT NOT NULL DEFAULT ''",
+        "UPDATE trials SET placed_by = ended_at",
+        "DROP INDEX trials_in_order",
+        "CREATE INDEX trials_in_order ON trials (patient_id, station_id, run_seq, ended_at, "
+        "trial_id, session_id, device_kind, status, placed_by)",
+    ),
 }
 
 #: The schema version this release writes.

@@ -181,6 +181,13 @@ class HistoryService:
                 f"trial {result.trial_id}: commanded to (station, patient, session) {expected}, "
                 f"result from {actual}"
             )
+        if result.order_seq is not None and not self._store.was_numbered(
+            result.trial_id, result.order_seq
+        ):
+            # Its place among the other stations' trials would be none the history gave.
+            return ProtocolError(
+                f"trial {result.trial_id}: no command of it was numbered {result.order_seq}"
+            )
         return None
 
     @guarded_callback("commanded")

@@ -121,6 +121,7 @@ class StationFiler:
             raw_sha256=raw.sha256,
             raw_error=raw.error,
             station_seq=self._outbox.next_seq(),
+            order_seq=command.order_seq,
         )
         payload = encode(result)
         self._outbox.put(result.trial_id, payload)

@@ -151,6 +151,9 @@ class StartTrial(Message):
     session_index: int = Field(default=0, ge=0)
     #: None: the device's own verdict (e.g. the trial ran to its end).
     success_rule: SuccessRule | None = None
+    #: The history's number for this command (`CommandedTrial.order_seq`), carried into the
+    #: result; None from a scheduler of an older release.
+    order_seq: int | None = Field(default=None, ge=0, le=2**63 - 1)
 
 
 class AbortTrial(Message):
@@ -203,6 +206,10 @@ class TrialResult(Message):
     #: The station's own count of the results it filed (kept in its outbox, across restarts):
     #: the order of a station's trials, whatever its wall clock said (`ended_at` is for people).
     station_seq: int | None = Field(default=None, ge=0)
+    #: The history's number for the command of this trial (`StartTrial.order_seq`): its place
+    #: among every station's trials, whatever any clock said (`gym_core.trial_order`); None
+    #: from a station or scheduler of an older release (then placed by `ended_at`).
+    order_seq: int | None = Field(default=None, ge=0, le=2**63 - 1)
 
 
 class TrialAck(Message):
@@ -325,6 +332,9 @@ class CommandedTrial(Message):
     patient_id: Ident
     station_id: Ident
     at: str
+    #: Set by the history in its answer: the order in which it recorded the commands (one
+    #: counter for the whole clinic, on no clock), which orders trials across stations.
+    order_seq: int | None = Field(default=None, ge=0, le=2**63 - 1)
 
 
 class PatientRecord(Message):

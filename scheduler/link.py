@@ -216,7 +216,7 @@ class StationLink:
                 return None
             if (result := self._result_now(command.trial_id)) is not None:
                 return result
-            self._announce(station_id, command)
+            command = command.model_copy(update={"order_seq": self._announce(station_id, command)})
             reply = self._command(station_id, command)
             if reply.accepted:
                 on_started()
@@ -267,8 +267,9 @@ class StationLink:
             time.sleep(_OUTBOX_GRACE_S)
         return True
 
-    def _announce(self, station_id: str, command: StartTrial) -> None:
-        """Have the history record this trial as commanded, before the station can answer it.
+    def _announce(self, station_id: str, command: StartTrial) -> int | None:
+        """Have the history record this trial as commanded, before the station can answer it;
+        the history's number for the command (the trial's place among every station's).
 
         A query, not a put: the station is commanded only once the history has the record,
         so a result can never find its command missing (`TransportError` while the history
@@ -289,7 +290,7 @@ class StationLink:
                 kept = decode(reply.ok.payload, CommandedTrial)
                 if kept.station_id != station_id:
                     raise TrialElsewhere(command.trial_id, kept.station_id)
-                return
+                return kept.order_seq
             raise ProtocolError(
                 f"the history refused {command.trial_id}: {reply.err.payload.to_string()}"
             )

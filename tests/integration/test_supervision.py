@@ -183,13 +183,18 @@ def test_a_station_whose_wall_clock_jumps_back_keeps_its_trials_in_order(tmp_pat
                 for sid in JUMP_STATIONS:
                     seqs = [t.station_seq for t in history if t.station_id == sid]
                     assert None not in seqs and seqs == sorted(seqs), (sid, seqs)
-                # Across stations the history interleaves by each station's end stamp: the
-                # trials td1 ran after the jump come before other stations' earlier ones. How
-                # many places the history moved, for the record (RELIABILITY.md, not yet).
+                # Across stations, by the history's number for each command, on no clock:
+                # every trial carries its number, end to end, and the history follows it.
+                numbers = [t.order_seq for t in history]
+                assert None not in numbers and numbers == sorted(numbers), numbers
+                # The order they ran in: the coordinator heard them so (a patient's trials run
+                # one at a time). With the stations' end stamps as the order, 5 of 7, 5 of 6
+                # and 6 of 6 trials of the patient on td1 moved in three runs.
                 ran = [t.trial_id for t in heard if t.patient_id == patient.patient_id]
                 kept = [t.trial_id for t in history if t.trial_id in ran]
                 moved = sum(a != b for a, b in zip(ran, kept, strict=True))
                 print(f"CLOCK-JUMP {patient.patient_id}: {moved} of {len(ran)} trials moved")
+                assert kept == ran
             jumped = [t for t in heard if t.station_id == "td1"]
             stamps = [t.ended_at for t in jumped]
             assert stamps != sorted(stamps), "the clock never jumped back"

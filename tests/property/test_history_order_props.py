@@ -20,7 +20,9 @@ from protocols import HistoryPart, HistoryQuery, TrialResult
 from tests.factories import trial_result
 
 #: Per trial: station, sequence number (None: a release before them), second it ended (few, so
-#: that clocks tie and jump back), session, device kind, whether it kept a learned state.
+#: that clocks tie and jump back), session, device kind, whether it kept a learned state, and
+#: the history's number for its command (None: a release before them; drawn freely, so that
+#: numbers tie and disagree with the stations' own order too).
 _TRIAL = st.tuples(
     st.sampled_from(("td1", "td2", "wrex")),
     st.none() | st.integers(0, 12),
@@ -28,8 +30,9 @@ _TRIAL = st.tuples(
     st.sampled_from(("s1", "s2")),
     st.sampled_from(("theradrive", "pneu_wrex")),
     st.booleans(),
+    st.none() | st.integers(0, 30),
 )
-_Drawn = tuple[str, int | None, int, str, str, bool]
+_Drawn = tuple[str, int | None, int, str, str, bool, int | None]
 
 
 def _trials(drawn: list[_Drawn]) -> list[TrialResult]:
@@ -37,9 +40,9 @@ def _trials(drawn: list[_Drawn]) -> list[TrialResult]:
         trial_result(
             f"t{n:02d}", station_id=station, station_seq=seq, session_id=session,
             ended_at=f"2026-01-01T00:00:0{second}+00:00", device_kind=kind,
-            learned_state={"n": [float(n)]} if learns else {},
+            learned_state={"n": [float(n)]} if learns else {}, order_seq=order,
         )
-        for n, (station, seq, second, session, kind, learns) in enumerate(drawn)
+        for n, (station, seq, second, session, kind, learns, order) in enumerate(drawn)
     ]  # fmt: skip
 
 

@@ -3,7 +3,9 @@ a host whose clock jumps keeps its trials in order, its resends on time and its 
 
 from __future__ import annotations
 
+import tempfile
 import time
+from pathlib import Path
 
 import pytest
 
@@ -100,6 +102,27 @@ def test_a_stations_trials_keep_their_sequence_when_its_clock_jumps_back() -> No
     assert ordered == ["old", "b0", "a0", "a1", "a2"]
     assert is_later(trials[1], trials[0]) and not is_later(trials[0], trials[1])
     assert is_later(trials[0], None)
+
+
+def test_trials_of_different_stations_follow_the_history_s_command_numbers_not_clocks() -> None:
+    # Station a's clock is an hour behind; b's is right. Their commands were numbered 3, 4, 5, 6
+    # as the history recorded them: that is the order, whatever the stamps say.
+    trials = [
+        trial_result("b3", station_id="b", station_seq=0, order_seq=3, ended_at=_at(3)),
+        trial_result("a4", station_id="a", station_seq=0, order_seq=4, ended_at=_at(0)),
+        trial_result("b5", station_id="b", station_seq=1, order_seq=5, ended_at=_at(5)),
+        trial_result("a6", station_id="a", station_seq=1, order_seq=6, ended_at=_at(1)),
+        trial_result("old", station_id="b", ended_at=_at(59)),  # before the numbers: first
+    ]
+    ordered = [t.trial_id for t in in_trial_order(reversed(trials))]
+    assert ordered == ["old", "b3", "a4", "b5", "a6"]
+    assert is_later(trials[3], trials[2]) and not is_later(trials[2], trials[3])  # a6 after b5
+    assert is_later(trials[1], trials[4])  # a numbered trial after an unnumbered one
+    with HistoryStore(Path(tempfile.mkdtemp()) / "h.sqlite") as store:
+        for trial in trials:
+            store.store_trial(trial)
+        assert [t.trial_id for t in store.trials("p1")] == ordered
+        assert store.history("p1").trials == tuple(in_trial_order(trials))
 
 
 def test_the_history_serves_a_station_s_trials_in_sequence_order(tmp_path) -> None:

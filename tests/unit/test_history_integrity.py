@@ -78,7 +78,7 @@ def test_a_damaged_history_is_served_minus_its_damaged_rows_each_named_with_its_
 def test_a_fresh_database_is_at_the_latest_schema_version(tmp_path):
     with HistoryStore(tmp_path / "h.sqlite"):
         pass
-    assert _version(tmp_path / "h.sqlite") == SCHEMA_VERSION == 3
+    assert _version(tmp_path / "h.sqlite") == SCHEMA_VERSION == 4
 
 
 def test_a_database_of_the_release_before_versioning_is_migrated_with_its_data(tmp_path):
@@ -161,7 +161,8 @@ def test_a_database_of_a_newer_release_is_refused_by_name(tmp_path):
     db = sqlite3.connect(path)
     db.execute(f"PRAGMA user_version = {SCHEMA_VERSION + 1}")
     db.close()
-    with pytest.raises(HistoryError, match=r"schema version 4, newer than this release's 3"):
+    newer = rf"schema version {SCHEMA_VERSION + 1}, newer than this release's {SCHEMA_VERSION}"
+    with pytest.raises(HistoryError, match=newer):
         HistoryStore(path)
 
 

@@ -15,7 +15,15 @@ from gym_core.client import ClinicClient
 from gym_core.errors import GymError
 from gym_core.history import HistoryStore
 from gym_core.history_service import HistoryService
-from protocols import ClinicKeys, PatientRecord, TrialAck, TrialResult, decode, encode
+from protocols import (
+    ClinicKeys,
+    CommandedTrial,
+    PatientRecord,
+    TrialAck,
+    TrialResult,
+    decode,
+    encode,
+)
 from tests.factories import commanded_trial, trial_result
 
 
@@ -176,3 +184,21 @@ def test_a_history_answer_carries_no_name_and_only_the_record_query_does(serving
     assert client.patient_record("p1").name == "Ada Lovelace"
     with pytest.raises(GymError, match="no patient 'ghost'"):
         client.patient_record("ghost")
+
+
+def test_a_command_is_numbered_and_a_result_must_carry_its_command_s_number(bus):
+    # The number orders trials across stations, so a result may claim no number the history
+    # did not give its trial.
+    payload = encode(commanded_trial("t1"))
+    replies = bus.session.get(bus.keys.commanded, payload=payload, timeout=2.0)
+    bus.pump(timeout_s=0.1)
+    (reply,) = replies
+    number = decode(reply.ok.payload.to_bytes(), CommandedTrial).order_seq
+    assert number is not None
+    bus.file(trial_result("t1", order_seq=number + 1))
+    bus.pump(lambda: bus.service.rejections.total)
+    assert f"no command of it was numbered {number + 1}" in _reasons(bus.service)
+    assert bus.store.trials("p1") == [] and bus.acks == []
+    bus.file(trial_result("t1", order_seq=number))
+    bus.pump(lambda: bus.acks)
+    assert [t.order_seq for t in bus.store.trials("p1")] == [number]

@@ -67,6 +67,11 @@ def test_commanded_trials_are_durable_and_the_first_word_stands(tmp_path):
         assert store.record_commanded(commanded_trial("t1", station_id="td2")).station_id == "td1"
     with HistoryStore(path) as store:
         assert store.commanded("t1") == commanded_trial("t1")
+        # Each announcement is numbered, one counter for the clinic, across restarts: a trial
+        # announced again (its station did not take it) is placed where it then ran.
+        assert store.record_commanded(commanded_trial("t2")).order_seq == 3
+        assert store.record_commanded(commanded_trial("t1")).order_seq == 4
+        assert [store.was_numbered("t1", n) for n in (1, 2, 3, 4)] == [True, True, False, True]
 
 
 def test_trials_come_back_in_the_order_they_ended_and_filter_by_session(tmp_path):
