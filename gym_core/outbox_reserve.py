@@ -112,24 +112,27 @@ class OutboxReserve:
             os.close(folder)
 
     def _scan(self) -> list[tuple[SpilledRecord, str]]:
-        """The frames of the current generation, in the order they were written."""
+        """The frames of the current generation, in the order they were written: read frame
+        by frame up to the first that is not one (an empty reserve reads its header only)."""
         assert self._fd is not None
-        data = os.pread(self._fd, self._size, 0)
-        magic, generation, digest = _HEADER.unpack_from(data)
+        magic, generation, digest = _HEADER.unpack(os.pread(self._fd, _HEADER.size, 0))
         head = magic + generation.to_bytes(8, "little")
         header_sound = magic == _HEADER_MAGIC and hashlib.sha256(head).digest() == digest
         offset, found = _HEADER_BYTES, []
-        while offset + _FRAME.size <= len(data):
-            magic, frame_generation, length, digest = _FRAME.unpack_from(data, offset)
-            body = data[offset + _FRAME.size : offset + _FRAME.size + length]
+        while offset + _FRAME.size <= self._size:
+            magic, frame_generation, length, digest = _FRAME.unpack(
+                os.pread(self._fd, _FRAME.size, offset)
+            )
             if not header_sound and not found and magic == _FRAME_MAGIC:
                 generation = frame_generation  # a torn header: the frames say which is current
             if (
                 magic != _FRAME_MAGIC
                 or frame_generation != generation
-                or len(body) != length
-                or hashlib.sha256(body).digest() != digest
+                or offset + _FRAME.size + length > self._size
             ):
+                break
+            body = os.pread(self._fd, length, offset + _FRAME.size)
+            if hashlib.sha256(body).digest() != digest:
                 break
             try:
                 fields = json.loads(body)

@@ -78,8 +78,8 @@ def schedule_table(schedule: PatientSchedule) -> Table:
     return table
 
 
-#: A station clock this far from the reader's is shown: its trials are misplaced among other
-#: stations' in a patient's history by about as much (RELIABILITY.md, not yet).
+#: A station clock this far from the reader's is shown: the times it stamps on its trials are
+#: off by as much (their order is not: `gym_core.trial_order`).
 CLOCK_SHOWN_S = 2.0
 
 

@@ -91,8 +91,8 @@ class StationStatus(Message):
     #: sent, received, corrupt, unauthenticated, ...); empty for a device in its own process.
     link: dict[str, float] = Field(default_factory=dict)
     #: The station's wall clock when it published this (ISO 8601): a reader compares it with
-    #: its own to see a station whose clock is off, which misplaces its trials among other
-    #: stations' in a patient's history (they are interleaved by each station's end stamp).
+    #: its own to see a station whose clock is off, whose stamps in the history, reports and
+    #: exports (`started_at`, `ended_at`) are off by as much.
     sent_at: str = ""
 
     def clock_offset_s(self, now: datetime) -> float | None:
