@@ -82,7 +82,7 @@ class OutboxReserve:
             self._fd = os.open(path, os.O_RDWR | os.O_NOFOLLOW)
             self._size = os.fstat(self._fd).st_size
             self._records = self._scan()
-        except OSError as err:
+        except (OSError, struct.error) as err:  # struct.error: shorter than its header
             log.error("outbox reserve %s cannot be used (%s): held items in RAM only", path, err)
             self._close()
 

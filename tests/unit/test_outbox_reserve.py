@@ -146,3 +146,13 @@ def test_merging_keeps_the_reserve_order_and_the_newer_version(tmp_path) -> None
     assert [(r.key, r.acknowledged) for r in merged] == [
         ("t-1", False), ("t-2", True), ("t-3", False),
     ]  # fmt: skip
+
+
+def test_a_reserve_cut_shorter_than_its_header_is_reported_and_not_used(tmp_path, caplog) -> None:
+    path = tmp_path / "outbox.reserve"
+    path.write_bytes(b"RGRESV01")
+    with caplog.at_level(logging.ERROR):
+        reserve = OutboxReserve(path, size_bytes=_SIZE)
+    assert "cannot be used" in caplog.text and reserve.load() == []
+    reserve.hold("results", "t-1", b"one")  # nowhere to go, and no raise
+    assert path.read_bytes() == b"RGRESV01"
