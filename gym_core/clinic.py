@@ -80,9 +80,15 @@ def _bind_error(endpoint: str) -> str | None:
 
 
 def write_clinic_file(
-    folder: Path, *, name: str, stations: list[tuple[str, str]], port: int | None = None
+    folder: Path,
+    *,
+    name: str,
+    stations: list[tuple[str, str]],
+    port: int | None = None,
+    fast_speed_limit: float | None = None,
 ) -> Path:
-    """Write a loopback-only clinic file for `stations` [(id, device kind)] into `folder`."""
+    """Write a loopback-only clinic file for `stations` [(id, device kind)] into `folder`,
+    each on the `fast` clock (paced to `fast_speed_limit` if given)."""
     folder.mkdir(parents=True, exist_ok=True)
     endpoint = f"tcp/127.0.0.1:{port or free_port()}"
     lines = [
@@ -100,6 +106,7 @@ def write_clinic_file(
             f'id = "{station_id}"',
             f'device = "{device}"',
             'clock = "fast"',
+            *([f"fast_speed_limit = {fast_speed_limit}"] if fast_speed_limit else []),
             "",
         ]
     path = folder / "clinic.toml"

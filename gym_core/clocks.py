@@ -24,10 +24,12 @@ __all__ = [
     "CLOCK_JUMP_AFTER_ENV",
     "CLOCK_JUMP_ENV",
     "CLOCK_OFFSET_ENV",
+    "PACE_SLEEP_S",
     "RT_SPIN_WINDOW_S",
     "SPIN_WINDOW_S",
     "Clock",
     "FastClock",
+    "PacedClock",
     "RealtimeClock",
     "WallClock",
     "make_clock",
@@ -47,6 +49,12 @@ CLOCK_JUMP_AFTER_ENV = "REHAB_GYM_CLOCK_JUMP_AFTER_S"
 # leaves the CPU to the normal threads it shares the GIL with (benchmarks/RESULTS.md).
 SPIN_WINDOW_S = 0.0004
 RT_SPIN_WINDOW_S = 0.0001
+# A paced loop sleeps once it is this far ahead of its due time: a few ms per sleep keeps the
+# number of sleeps (and their ~60 us overshoot each) small against the ticks run between them.
+PACE_SLEEP_S = 0.002
+# A paced loop this far behind (a loaded machine, a stopped process) starts pacing from now
+# instead of running the missed ticks back to back.
+PACE_RESYNC_S = 0.1
 
 
 class Clock(Protocol):
@@ -74,6 +82,45 @@ class FastClock:
 
     def wait_for_tick(self) -> float:
         """Return immediately, never late."""
+        return 0.0
+
+
+class PacedClock:
+    """Simulated time at most `speed` times the wall clock: ticks run back to back until they
+    are `PACE_SLEEP_S` ahead of the wall clock, then the loop sleeps. Not a real-time clock
+    (a tick's lateness is not measured): a simulated trial watched live at 10x, or one whose
+    wall length is known without burning a core.
+
+    `interrupt` ends a sleep at once, once, as for `RealtimeClock`.
+    """
+
+    def __init__(
+        self, period_s: float, speed: float, *, interrupt: threading.Event | None = None
+    ) -> None:
+        if period_s <= 0 or speed <= 0:
+            raise ValueError(f"period_s and speed must be positive, got {period_s}, {speed}")
+        self.period_s = period_s
+        self._wall_period_s = period_s / speed
+        self._next_s = 0.0
+        self._interrupt = interrupt
+        self._interrupted = False
+
+    def start(self) -> None:
+        """Mark tick zero as now."""
+        self._next_s = time.perf_counter() + self._wall_period_s
+
+    def wait_for_tick(self) -> float:
+        """Sleep when far enough ahead; never late (0.0)."""
+        ahead = self._next_s - time.perf_counter()
+        self._next_s += self._wall_period_s
+        if ahead > PACE_SLEEP_S:
+            interrupt = self._interrupt
+            if interrupt is None or self._interrupted:
+                time.sleep(ahead)
+            elif interrupt.wait(ahead):
+                self._interrupted = True
+        elif ahead < -PACE_RESYNC_S:
+            self._next_s = time.perf_counter() + self._wall_period_s
         return 0.0
 
 
@@ -178,9 +225,12 @@ def make_clock(
     *,
     spin_s: float = SPIN_WINDOW_S,
     interrupt: threading.Event | None = None,
+    speed_limit: float | None = None,
 ) -> Clock:
-    """The clock a station's configuration names (`spin_s`, `interrupt`: see
-    `RealtimeClock`)."""
+    """The clock a station's configuration names (`spin_s`, `interrupt`: see `RealtimeClock`;
+    `speed_limit`: the `fast` clock paced, see `PacedClock`)."""
     if kind == "fast":
+        if speed_limit is not None:
+            return PacedClock(period_s, speed_limit, interrupt=interrupt)
         return FastClock(period_s)
     return RealtimeClock(period_s, spin_s, interrupt=interrupt)

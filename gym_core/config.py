@@ -97,6 +97,10 @@ class StationConfig(_Section):
     device: DeviceKind
     #: `fast`: simulated time as fast as the CPU allows; `realtime`: paced to the wall clock.
     clock: Literal["fast", "realtime"] = "fast"
+    #: With the `fast` clock: simulated time at most this many times the wall clock, the loop
+    #: sleeping in between (a simulated trial watched live; a test that needs trials of a
+    #: known wall length without burning a core). Unset: as fast as the CPU allows.
+    fast_speed_limit: float | None = Field(default=None, gt=0.0, le=1000.0)
     #: Telemetry frames per second of device time (each carries the 1 kHz rows since the last).
     telemetry_hz: float = Field(default=20.0, gt=0.0, le=1000.0)
     #: Enter the safe state when the scheduler's liveliness token is gone this long.

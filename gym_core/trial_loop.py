@@ -126,7 +126,10 @@ class TrialLoop:
             period_s=period_s, channels=channels,
         )  # fmt: skip
         spin = RT_SPIN_WINDOW_S if os.sched_getscheduler(0) != os.SCHED_OTHER else SPIN_WINDOW_S
-        clock = make_clock(self._station.clock, period_s, spin_s=spin, interrupt=self._halt.event)
+        clock = make_clock(
+            self._station.clock, period_s, spin_s=spin, interrupt=self._halt.event,
+            speed_limit=self._station.fast_speed_limit,
+        )  # fmt: skip
         # Locals: the loop body looks each up once a tick.
         halt, tick, wait, monotonic = self._halt, program.tick, clock.wait_for_tick, time.monotonic
         n, seq, sent, reason, halted_at = 0, 0, 0, "", 0.0

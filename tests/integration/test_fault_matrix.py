@@ -70,15 +70,18 @@ PATIENTS = (
     PatientRecord(patient_id="p1", fugl_meyer=25, simulation=THERADRIVE_STROKE_ARM),
     PatientRecord(patient_id="p2", fugl_meyer=40, simulation=THERADRIVE_STROKE_ARM),
 )
-#: Simulated seconds per trial. Under the fast clock a Theradrive trial runs 12-25x real time
-#: on a 2-core machine (its compiled tick; about 2.5-5 s of wall time): long enough for a
-#: fault to land in it and for the stations' watchdog (1 s) to fire before it ends; shorter
-#: trials often ended first (20 s ones did once the tick was compiled).
-TRIAL_S = 60.0
-#: The partition's trials: finding a running trial goes through the coordinator's CLI in the
-#: hub namespace (about a second), after which a 20 s trial could end before the watchdog
-#: fired (a CI run saw no safe state for the 60 s cut: the trial had simply finished).
-PARTITION_TRIAL_S = 180.0
+#: The stations' fast clock, paced (`fast_speed_limit`): a trial's wall length is then known
+#: (TRIAL_S / PACE), whatever else loads the machine, and a running station takes a fraction
+#: of a core instead of a whole one (its tick runs 30-35x real time here). Unpaced, the two
+#: patients' trials held both cores for the whole session, slowing the tests that ran beside
+#: this module as much as themselves.
+PACE = 5.0
+#: Simulated seconds per trial: 4 s of wall time, long enough for a fault to land in it and
+#: for the stations' watchdog (1 s) to fire before it ends.
+TRIAL_S = 20.0
+#: The partition's trials (6 s of wall time): found running through the history's file, the
+#: cut comes 0.3 s later, and the watchdog fires a second after that.
+PARTITION_TRIAL_S = 30.0
 #: The stations' `scheduler_timeout_s` (the default), the heartbeat's period, one watchdog
 #: check, and the bus and scheduling on a loaded 2-core machine (as test_supervision.py).
 SAFE_BOUND_S = 1.0 + 0.05 + 0.01 + 0.5
@@ -193,7 +196,10 @@ class _Clinic:
 
     def __init__(self, tmp_path: Path) -> None:
         self.file = write_clinic_file(
-            tmp_path / "clinic", name="matrix", stations=[(sid, "theradrive") for sid in STATIONS]
+            tmp_path / "clinic",
+            name="matrix",
+            stations=[(sid, "theradrive") for sid in STATIONS],
+            fast_speed_limit=PACE,
         )
         self.config: ClinicConfig = load_config(self.file)
         with HistoryStore(self.config.history_path) as store:
@@ -502,7 +508,9 @@ class _Split:
         endpoint = f"tcp/{_HUB}:{free_port()}"
         self.file = tmp_path / "clinic.toml"
         stations = "".join(
-            f'[[stations]]\nid = "{s}"\ndevice = "theradrive"\nclock = "fast"\n' for s in STATIONS
+            f'[[stations]]\nid = "{s}"\ndevice = "theradrive"\nclock = "fast"\n'
+            f"fast_speed_limit = {PACE}\n"
+            for s in STATIONS
         )
         self.file.write_text(
             f'name = "split"\ndata_dir = "data"\n[bus]\nrouter_listen = ["{endpoint}"]\n'
