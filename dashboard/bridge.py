@@ -61,6 +61,10 @@ _SIGNAL_FLUSH_S = 0.3
 #: Telemetry periods the timeline can draw (1 MHz to 0.1 Hz), and its span of device time.
 _PERIOD_RANGE_S = (1e-6, 10.0)
 _MAX_TIME_S = 1e9
+#: The device's 3D scene is drawn at most this often per station, in wall time: a viewer
+#: shows no more, and building its archetypes was two thirds of the dashboard's CPU when a
+#: fast-clock station at 10x sent 200 frames a second (the signals keep every frame).
+_SCENE_MAX_HZ = 30.0
 
 
 @dataclass
@@ -78,6 +82,7 @@ class _StationView:
     pending_times: list[np.ndarray] = field(default_factory=list)
     pending_rows: list[np.ndarray] = field(default_factory=list)
     pending_since_s: float = 0.0
+    scene_due_s: float = 0.0
 
 
 class DashboardBridge:
@@ -209,7 +214,10 @@ class DashboardBridge:
         view.pending_rows.append(picked)
         if sum(len(t) for t in view.pending_times) >= _SIGNAL_BATCH_ROWS:
             self._flush_signals(view, header.station_id)
-        log_device_scene(view.device_kind, header, picked[-1], header.station_id, self._rec)
+        now = time.monotonic()
+        if now >= view.scene_due_s:
+            view.scene_due_s = now + 1.0 / _SCENE_MAX_HZ
+            log_device_scene(view.device_kind, header, picked[-1], header.station_id, self._rec)
         self.frames_logged += 1
 
     def _log_series_styles(self, view: _StationView, station_id: str) -> None:
