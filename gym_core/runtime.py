@@ -183,16 +183,17 @@ class StationRuntime:
                     self._flags.abort_reason = f"aborted by scheduler: {command.reason}"
                     self._halt.set(True)
                 return CommandReply(accepted=running, reason="" if running else "not running")
+            if self._current is not None and self._current.trial_id == command.trial_id:
+                return CommandReply(accepted=True, reason="already running")
+            if self._filer.resend_result(command.trial_id):
+                # Ran before (the asker missed the result): sent again, never rerun; under an
+                # e-stop too, since it moves nothing.
+                return CommandReply(accepted=True, reason="already done")
             if self._estop.engaged:
                 return CommandReply(accepted=False, reason="e-stop engaged")
             if self._current is None and (button := self._driver.device.pressed_estop()):
                 # Refused, not filed: a plan would otherwise use up its trials on the button.
                 return CommandReply(accepted=False, reason=f"e-stop engaged ({button} pressed)")
-            if self._current is not None and self._current.trial_id == command.trial_id:
-                return CommandReply(accepted=True, reason="already running")
-            if self._filer.resend_result(command.trial_id):
-                # Ran before (the asker missed the result): sent again, never rerun.
-                return CommandReply(accepted=True, reason="already done")
             if self._current is not None or self._commands:
                 return CommandReply(accepted=False, reason="busy")
             # Refused, not run: a plan with a typo would otherwise file an aborted trial per

@@ -46,6 +46,10 @@ __all__ = ["EStopGate", "StationLink", "TrialElsewhere", "device_patient", "unta
 
 _QUERY_TIMEOUT_S = 5.0
 _OUTBOX_GRACE_S = 1.5
+#: While a trial's result is awaited, its station is asked again this often: a result put
+#: while this scheduler's own link was down (a stopped process, an expired lease) never
+#: reaches it, and the station puts it again when asked ("already done").
+_RESULT_ASK_S = 2.0
 #: How long a starting scheduler waits for the history's e-stop state.
 _ESTOP_STATE_TIMEOUT_S = 1.0
 #: What a station answers a trial command with while the bus e-stop is engaged (a device's
@@ -223,7 +227,7 @@ class StationLink:
                 with self.changed:
                     self._running[station_id] = command
                 try:
-                    return self._wait_for_result(station_id, command.trial_id)
+                    return self._wait_for_result(station_id, command)
                 finally:
                     with self.changed:
                         self._running.pop(station_id, None)
@@ -307,13 +311,20 @@ class StationLink:
         with self.changed:
             return self._results.get(trial_id)
 
-    def _wait_for_result(self, station_id: str, trial_id: str) -> TrialResult | None:
-        with self.changed:
-            while trial_id not in self._results:
-                if station_id not in self._alive or self.stopping.is_set():
-                    return None
-                self.changed.wait(timeout=0.5)
-            return self._results[trial_id]
+    def _wait_for_result(self, station_id: str, command: StartTrial) -> TrialResult | None:
+        trial_id = command.trial_id
+        while True:
+            ask_at = time.monotonic() + _RESULT_ASK_S
+            with self.changed:
+                while trial_id not in self._results:
+                    if station_id not in self._alive or self.stopping.is_set():
+                        return None
+                    if time.monotonic() >= ask_at:
+                        break
+                    self.changed.wait(timeout=0.5)
+                else:
+                    return self._results[trial_id]
+            self._command(station_id, command)  # "already running", or its result put again
 
 
 class EStopGate:

@@ -121,6 +121,50 @@ def test_a_scheduler_hung_mid_trial_puts_the_station_in_its_safe_state_in_bound(
     assert all(code == 0 for code in codes.values()), (codes, procs.log("scheduler"))
 
 
+def test_a_result_put_while_the_scheduler_was_stopped_reaches_it_when_it_asks_again(
+    clinic_file, tmp_path
+):
+    """A trial ends while the scheduler is stopped past its lease (the router has dropped its
+    session: the result never reaches it) and its station's watchdog outlasts the stop (the
+    trial completes). After SIGCONT the scheduler gets the result by commanding the trial
+    again (the station answers "already done" and puts it again): at once if it saw the
+    station's liveliness token go and come back as it reconnected, or by asking again every
+    2 s while it waits. A fault-matrix run whose scheduler missed that gap waited for such a
+    result until the session timed out, ten minutes later (its waits never asked again)."""
+    text = clinic_file.read_text()
+    clinic_file.write_text(
+        text.replace('clock = "fast"', 'clock = "fast"\nscheduler_timeout_s = 8.0')
+    )
+    clinic, procs = _clinic(clinic_file, tmp_path, clock="realtime")
+    plan = _plan("s-missed", trials=2, duration_s=3.0)
+    events: list[SessionEvent] = []
+    continued: list[float] = []
+
+    def stop_across_the_trials_end() -> None:
+        wait_for(lambda: any(e.event == "trial_started" for e in events), 120, "trial 0")
+        time.sleep(0.5)
+        scheduler = procs.procs["scheduler"]
+        scheduler.send_signal(signal.SIGSTOP)
+        time.sleep(5.0)  # the trial ends 2.5 s in: past the 1 s lease, before the watchdog
+        scheduler.send_signal(signal.SIGCONT)
+        continued.append(time.monotonic())
+
+    try:
+        with open_session(clinic, "coordinator.test", wait_s=30) as session:
+            client = ClinicClient(session, clinic.name)
+            client.wait_until_alive({"history/main", "scheduler/main", "station/td1"}, 120)
+            chaos = threading.Thread(target=stop_across_the_trials_end, daemon=True)
+            chaos.start()
+            outcome = run_session(client, plan, on_event=events.append, timeout_s=60)
+            chaos.join(timeout=15)
+            assert continued, "the scheduler was never stopped"
+            _check_once_each(outcome, plan)
+            assert [t.status for t in outcome.trials] == ["completed", "completed"]
+    finally:
+        codes = procs.stop_all()
+    assert all(code == 0 for code in codes.values()), (codes, procs.log("scheduler"))
+
+
 #: The clock-jump clinic: two patients on three stations, as every fault test of issue 12.
 JUMP_STATIONS = ("td1", "td2", "td3")
 JUMP_PATIENTS = (

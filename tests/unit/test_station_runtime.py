@@ -184,6 +184,22 @@ def test_a_release_clears_the_latch_and_starts_nothing(station, clinic) -> None:
     assert station.ask("t-after", duration_s=0.5).accepted
 
 
+def test_a_finished_trial_asked_again_under_an_engaged_estop_puts_its_result_again(
+    station,
+) -> None:
+    # A scheduler that missed the result (its link was down) asks again; the e-stop refuses
+    # new trials, not an answer about one that already ended (it moves nothing).
+    assert station.ask("t-done", duration_s=0.5).accepted
+    first = _wait(lambda: station.results.get("t-done"), "the trial result")
+    station.results.clear()
+    station.estop(True)
+    _wait(lambda: station.status.state == "estop", "the estop state")
+    again = station.ask("t-done", duration_s=0.5)
+    assert again.accepted and again.reason == "already done"
+    assert _wait(lambda: station.results.get("t-done"), "the result again") == first
+    assert not station.ask("t-new").accepted
+
+
 def test_an_engage_mid_trial_stops_the_loop_at_the_next_tick(station, clinic) -> None:
     assert station.ask("t-run").accepted
     _wait(lambda: station.status.state == "running", "the trial to run")
