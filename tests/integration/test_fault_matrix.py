@@ -23,7 +23,9 @@ recover_s=..` (`pytest -s` shows them).
 
 from __future__ import annotations
 
+import itertools
 import json
+import math
 import os
 import shutil
 import signal
@@ -115,6 +117,8 @@ class _Case:
     healed: float = 0.0
     #: Times the fault was applied before this one and stopped no trial (`_apply`).
     missed: int = 0
+    #: When the next fault was applied (`_one_after_another`): what comes later is its own.
+    until: float = math.inf
     notes: dict[str, object] = field(default_factory=dict)
 
 
@@ -160,9 +164,16 @@ def _safe_after(
         _wall(e.at) - case.at
         for e in safety
         if e.reason == "scheduler_link_lost"
-        and case.at <= _wall(e.at) <= max(case.healed, case.at) + 5.0
+        and case.at <= _wall(e.at) <= min(max(case.healed, case.at) + 5.0, case.until)
         and station in (None, e.station_id)
     ]
+
+
+def _one_after_another(cases: list[_Case]) -> None:
+    """Bound each case's window by the next fault: a session that goes on at once (a trial
+    on the same station 4 s after the link came back) can bring the next cut inside it."""
+    for case, after in itertools.pairwise(cases):
+        case.until = after.at
 
 
 def _recovered_after(
@@ -311,6 +322,7 @@ def _session_events(config: ClinicConfig, session_id: str) -> list[SessionEvent]
 def _check_and_report(
     clinic: _Clinic, cases: list[_Case], trials, safety, per_patient: int, *, safe_for: set[str]
 ) -> None:  # type: ignore[no-untyped-def]
+    _one_after_another(cases)
     lost, dup = _lost_and_duplicated(trials, clinic.heard, per_patient)
     trips = sorted(t.trial_id for t in trials if t.status == "aborted" and _settles(t))
     for case in cases:
@@ -635,6 +647,7 @@ def test_a_station_partitioned_from_the_router_for_3_s_then_60_s(hosts, tmp_path
     with HistoryStore(split.config.history_path) as store:
         safety = store.safety_events()
     lost, dup = _lost_and_duplicated(trials, [], practice + 2)
+    _one_after_another(cases)
     for case in cases:
         safe = _safe_after(case, safety, station="td-1")
         _report(case, lost, dup, safe, _recovered_after(case, trials, station="td-1"))
