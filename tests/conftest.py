@@ -13,18 +13,23 @@ import zenoh
 from gym_core.clinic import write_clinic_file
 from gym_core.config import ClinicConfig, load_config
 
+#: The two longest modules (each 5-7 min on a loaded clean-clone run), one per worker at once.
+_LONGEST = ("test_fault_matrix.py", "test_seed000.py")
+
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
-    """Paper reproductions first, the seed-000 one (the longest, ~12 min) at their head.
+    """The two longest modules first, then the paper reproductions, then the rest.
 
-    Two xdist workers take whole modules in collection order, so a long module that starts
-    last sets the suite's wall time: longest first keeps the two workers busy to the end.
+    Two xdist workers take whole modules in collection order (`scripts/test` passes
+    `--no-loadscope-reorder`: xdist's own order, by number of tests, put the three-test fault
+    matrix near the end), so a long module that starts last sets the suite's wall time:
+    longest first keeps the two workers busy to the end.
     """
 
     def rank(item: pytest.Item) -> int:
-        if item.get_closest_marker("reproduction") is None:
-            return 2
-        return 0 if item.path.name == "test_seed000.py" else 1
+        if item.path.name in _LONGEST:
+            return 0
+        return 1 if item.get_closest_marker("reproduction") is not None else 2
 
     items.sort(key=rank)  # stable: each module keeps its own order
 
