@@ -13,9 +13,10 @@ from pathlib import Path
 
 import pytest
 
-from protocols import ClinicKeys, RejectionCounter, SessionAck, SessionEvent, SessionPlan, encode
+from protocols import ClinicKeys, RejectionCounter, SessionAck, SessionEvent, encode
 from scheduler.event_outbox import SessionEventOutbox, new_event_id
 from scheduler.session_store import SessionStore, StorageError
+from tests.unit.test_session_store import one_station_plan
 from tests.unit.test_station_disk_full import _fill
 
 pytestmark = pytest.mark.skipif(os.geteuid() != 0, reason="mounting a tmpfs needs root")
@@ -42,19 +43,12 @@ def _until(predicate: Callable[[], bool], timeout_s: float = 5.0) -> None:
         time.sleep(0.01)
 
 
-def _plan(session_id: str) -> SessionPlan:
-    return SessionPlan(
-        session_id=session_id, patient_id="p01", station_id="td1", task="theradrive/tracking",
-        mode="position_adaptive", trials=2, trial_duration_s=5.0,
-    )  # fmt: skip
-
-
 def test_a_full_disk_refuses_new_plans_and_holds_updates_until_it_takes_them(small_disk) -> None:
     store = SessionStore(small_disk / "sessions.sqlite")
-    store.accept(_plan("s1"))
+    store.accept(one_station_plan("s1"))
     filler = _fill(small_disk)
     with pytest.raises(StorageError, match=r"disk refused the plan.*full"):
-        store.accept(_plan("s2"))
+        store.accept(one_station_plan("s2"))
     store.set_paused("s1", True)  # the e-stop paused it: this must outlive a restart
     store.finish("s1", "completed")
     assert "full" in store.fault
