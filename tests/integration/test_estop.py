@@ -292,12 +292,21 @@ def test_a_block_session_waits_for_resume_instead_of_failing(tmp_path):
             final = follower.wait(120)
             follower.close()
             assert final is not None and final.event == "completed", watch.events[-5:]
+
+            # The scheduler hears each result from its station, the history on its own
+            # arrival: the last one may be stored a few ms after "completed" (a CI run read
+            # the history first and missed it).
+            def completed() -> Counter[int]:
+                trials = client.history("p1", session_id=plan.session_id).trials
+                return Counter(t.trial_index for t in trials if t.status == "completed")
+
+            wait_for(lambda: len(completed()) == plan.trials, 10, "every trial in the history")
             history = client.history("p1", session_id=plan.session_id)
     finally:
         codes = procs.stop_all()
     assert all(code == 0 for code in codes.values()), codes
-    completed = Counter(t.trial_index for t in history.trials if t.status == "completed")
-    assert completed == Counter(range(plan.trials)), completed
+    done = Counter(t.trial_index for t in history.trials if t.status == "completed")
+    assert done == Counter(range(plan.trials)), done
     aborted = [t for t in history.trials if t.status == "aborted"]
     assert aborted and all(t.abort_reason == "estop" for t in aborted), aborted
     assert engage.estop_id in {e.estop_id for e in watch.safety}
