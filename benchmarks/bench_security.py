@@ -10,6 +10,11 @@ clock) and how long after that its device was in the safe state (its monotonic c
 latency of one try is the slowest station's (heard - put) + safe_after_s. Then the
 coordinator releases, restarts the trials, and tries again.
 
+The floor: the same put, from this process through the plain clinic's router, to as many
+bare zenoh-python processes as there are stations, each pacing a 1 kHz loop at a station's
+scheduling, plus three idle ones (`benchmarks.fanout`); then the same with a key per paced
+process (what a per-station e-stop key would give).
+
 Cost of security: the same measurements on an enrolled clinic (TLS with mutual
 authentication, the router's access control, its denial log) and on the same clinic
 unenrolled (plain tcp on loopback), in the same run: a station's command round trip (a
@@ -32,6 +37,7 @@ from pathlib import Path
 import zenoh
 
 from benchmarks.clinic_bench import COORDINATOR, bench_clinic, command, stats_us
+from benchmarks.fanout import fanout
 from gym_core.bus import open_session
 from gym_core.client import ClinicClient
 from gym_core.config import ClinicConfig, RealtimeConfig
@@ -94,7 +100,7 @@ def estop_latency(clinic: ClinicConfig, tries: int) -> dict[str, object]:
     """Put-to-safe-state latency of the slowest of the three stations, over `tries` engages."""
     keys = ClinicKeys(clinic.name)
     stations = [s.id for s in clinic.stations]
-    slowest, every, hops, ticks = [], [], [], []
+    slowest, every, hops, last_heard, ticks = [], [], [], [], []
     with open_session(clinic, _COORDINATOR) as session:
         client = ClinicClient(session, clinic.name)
         watch = _Watch(session, keys)
@@ -121,19 +127,22 @@ def estop_latency(clinic: ClinicConfig, tries: int) -> dict[str, object]:
                 return [e for e in watch.events if e.estop_id == estop_id and e.heard_at]
 
             watch.wait(lambda: len(answered()) == len(stations))
-            per_station = []
+            per_station, heard = [], []
             for event in answered():
                 hop = _wall(event.heard_at) - put_at  # type: ignore[arg-type]
                 hops.append(hop)
+                heard.append(hop)
                 ticks.append(event.safe_after_s or 0.0)
                 per_station.append(hop + (event.safe_after_s or 0.0))
             every += per_station
             slowest.append(max(per_station))
+            last_heard.append(max(heard))
             client.release_estop(_COORDINATOR)
     return {
         "to every station's safe state": stats_us(slowest),
         "to one station's safe state": stats_us(every),
         "bus hop (put to heard)": stats_us(hops),
+        "bus hop to every station (put to the last to hear)": stats_us(last_heard),
         "heard to safe state (the loop's tick)": stats_us(ticks),
     }
 
@@ -220,10 +229,28 @@ def main() -> None:
         ) as clinic:
             print("bus costs, plain tcp ...")
             plain = bus_costs(clinic, args.messages)
+            print("the e-stop's floor: bare zenoh-python fan-out through the same router ...")
+            connect = clinic.bus.connect[0]
+            floor = fanout(connect, paced=args.stations, idle=3, tries=args.tries)
+            own = fanout(connect, paced=args.stations, idle=3, tries=args.tries, own_keys=True)
     finally:
         shutil.rmtree(root, ignore_errors=True)
     title = f"E-stop: a bus put to the safe state, {args.stations} realtime stations in trials"
     lines += _table(title, latency)  # type: ignore[arg-type]
+    floor_title = (
+        f"The floor: the same put to {args.stations} bare zenoh-python processes pacing a 1 kHz"
+        " loop (and 3 idle ones), plain router"
+    )
+    lines += _table(floor_title, floor)
+    lines += _table("The same, each paced process on a key of its own, put to in turn", own)
+    every = latency["bus hop to every station (put to the last to hear)"]
+    bare = floor["to every paced subscriber"]
+    lines += [
+        "| e-stop's hop to every station / bare fan-out to every paced one | p50 | p99 |",
+        "| --- | --- | --- |",
+        f"| ratio | {every['p50'] / bare['p50']:.2f}x | {every['p99'] / bare['p99']:.2f}x |",  # type: ignore[index]
+        "",
+    ]
     lines += _table("Bus, enrolled (TLS, mutual authentication, access control)", secured)
     lines += _table("Bus, plain tcp on loopback (not enrolled)", plain)
     lines += ["| ratio enrolled / plain | p50 | p99 |", "| --- | --- | --- |"]
