@@ -127,6 +127,14 @@ class StationConfig(_Section):
         return value
 
     @model_validator(mode="after")
+    def _speed_limit_needs_the_fast_clock(self) -> StationConfig:
+        if self.fast_speed_limit is not None and self.clock != "fast":
+            raise ValueError(
+                f"fast_speed_limit paces the fast clock only; this station's clock is {self.clock}"
+            )
+        return self
+
+    @model_validator(mode="after")
     def _link_fields_need_a_link(self) -> StationConfig:
         given = {"link_sensor_timeout_s", "link_watchdog_s"} & self.model_fields_set
         if self.link is None and given:

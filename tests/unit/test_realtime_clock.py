@@ -6,7 +6,10 @@ from __future__ import annotations
 import threading
 import time
 
+import pytest
+
 from gym_core.clocks import PACE_SLEEP_S, PacedClock, RealtimeClock, make_clock
+from gym_core.config import StationConfig
 
 
 def test_a_halt_ends_the_wait_it_falls_in() -> None:
@@ -66,3 +69,11 @@ def test_a_halt_ends_a_paced_sleep_once() -> None:
     started = time.perf_counter()
     clock.wait_for_tick()  # interrupted at once
     assert time.perf_counter() - started < 1.0
+
+
+def test_a_speed_limit_is_refused_on_the_realtime_clock() -> None:
+    assert StationConfig(id="s", device="theradrive", fast_speed_limit=5.0).fast_speed_limit == 5.0
+    with pytest.raises(ValueError, match="paces the fast clock only"):
+        StationConfig(id="s", device="theradrive", clock="realtime", fast_speed_limit=5.0)
+    with pytest.raises(ValueError, match="greater than 0"):
+        StationConfig(id="s", device="theradrive", fast_speed_limit=0.0)
