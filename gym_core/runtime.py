@@ -243,6 +243,10 @@ class StationRuntime:
                     if self._flags.stopping:
                         break
                     command = self._commands.pop(0) if self._commands else None
+                    if command is not None:
+                        # Current from the moment it leaves the queue: a repeat of its command
+                        # (a scheduler asking again) is "already running", never queued twice.
+                        self._current = command
                     estops = self._estop.heard_any()
                     # "safe" (after an abort) stays until the next trial; "estop" until released.
                     if self._estop.engaged:
@@ -345,7 +349,6 @@ class StationRuntime:
     def _run_trial(self, command: StartTrial) -> None:
         started_at = utc_now()
         with self._lock:
-            self._current = command
             self._flags.abort_reason = ""
             self._halt.set(self._flags.stopping or self._estop.engaged)
             self._state = "running"
