@@ -9,9 +9,13 @@ import subprocess
 import sys
 import time
 import uuid
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
+
+from gym_core.config import ClinicConfig
+from gym_core.history import HistoryStore
+from protocols import PatientRecord
 
 __all__ = ["ClinicProcesses", "ip", "network_namespaces", "wait_for"]
 
@@ -68,6 +72,18 @@ class ClinicProcesses:
         self.start("router", "router", "run")
         self.start("history", "history", "serve")
         self.start("scheduler", "scheduler", "run")
+
+    def start_clinic(
+        self, clinic: ClinicConfig, patients: Iterable[PatientRecord], stations: Iterable[str]
+    ) -> None:
+        """Put `patients` on file in the clinic's history, then start the router, history
+        service, scheduler and each of `stations` (each process named by its station id)."""
+        with HistoryStore(clinic.history_path) as store:
+            for patient in patients:
+                store.put_patient(patient)
+        self.start_core()
+        for station_id in stations:
+            self.start(station_id, "station", "run", station_id)
 
     def kill(self, name: str) -> None:
         """SIGKILL a process, as a crash or a power cut would."""

@@ -19,7 +19,6 @@ from gym_core.clinic import run_session, write_clinic_file
 from gym_core.config import load_config
 from gym_core.demo import THERADRIVE_STROKE_ARM
 from gym_core.errors import GymError
-from gym_core.history import HistoryStore
 from protocols import (
     ClinicSessionPlan,
     PatientRecord,
@@ -67,13 +66,8 @@ def test_three_patients_three_stations_and_a_scheduler_crash(tmp_path):
         )
     )
     clinic = load_config(clinic_file)
-    with HistoryStore(clinic.history_path) as store:
-        for patient in PATIENTS:
-            store.put_patient(patient)
     procs = ClinicProcesses(clinic_file, tmp_path / "logs")
-    procs.start_core()
-    for sid, _ in STATIONS:
-        procs.start(sid, "station", "run", sid)
+    procs.start_clinic(clinic, PATIENTS, [sid for sid, _ in STATIONS])
     results: list[TrialResult] = []
     events: list[SessionEvent] = []
     restarted = threading.Event()

@@ -33,7 +33,6 @@ from gym_core.clinic import run_session, write_clinic_file
 from gym_core.config import ClinicConfig, load_config
 from gym_core.demo import THERADRIVE_STROKE_ARM
 from gym_core.errors import GymError
-from gym_core.history import HistoryStore
 from gym_core.outbox import Outbox
 from protocols import ClinicSessionPlan, PatientRecord, SessionEvent, TrialResult
 from scheduler.schedule import RETRYABLE_ABORTS
@@ -113,12 +112,7 @@ def fault_clinic(tmp_path: Path) -> Iterator[_Clinic]:
             pytest.skip(f"cannot mount a tmpfs here: {err.stderr.strip()}")
     procs = ClinicProcesses(config, tmp_path / "logs")
     try:
-        with HistoryStore(clinic.history_path) as store:
-            for patient in PATIENTS:
-                store.put_patient(patient)
-        procs.start_core()
-        for sid in STATIONS:
-            procs.start(sid, "station", "run", sid)
+        procs.start_clinic(clinic, PATIENTS, STATIONS)
         yield _Clinic(clinic, procs, hist_dir, sched_dir)
     finally:
         codes = procs.stop_all()

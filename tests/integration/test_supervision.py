@@ -178,13 +178,8 @@ def test_a_station_whose_wall_clock_jumps_back_keeps_its_trials_in_order(tmp_pat
         tmp_path / "clinic", name="jump", stations=[(sid, "theradrive") for sid in JUMP_STATIONS]
     )
     clinic = load_config(config)
-    with HistoryStore(clinic.history_path) as store:
-        for patient in JUMP_PATIENTS:
-            store.put_patient(patient)
     procs = ClinicProcesses(config, tmp_path / "logs")
-    procs.start_core()
-    for sid in JUMP_STATIONS:
-        procs.start(sid, "station", "run", sid)
+    procs.start_clinic(clinic, JUMP_PATIENTS, JUMP_STATIONS)
     practice = 4
     plan = ClinicSessionPlan(
         session_id="s-jump", patients=tuple(p.patient_id for p in JUMP_PATIENTS),
