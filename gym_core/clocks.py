@@ -85,13 +85,31 @@ class FastClock:
         return 0.0
 
 
+class _HaltableSleep:
+    """A sleep that `interrupt` (an event a halt sets: e-stop, abort, shutdown) ends at once.
+    A set event interrupts one sleep only (the next ones sleep as usual), so an event left set
+    never unpaces the loop."""
+
+    def __init__(self, interrupt: threading.Event | None) -> None:
+        self._interrupt = interrupt
+        self._interrupted = False
+
+    def __call__(self, seconds: float) -> bool:
+        """Sleep `seconds`; True if the interrupt ended the sleep."""
+        if self._interrupt is None or self._interrupted:
+            time.sleep(seconds)
+            return False
+        self._interrupted = self._interrupt.wait(seconds)
+        return self._interrupted
+
+
 class PacedClock:
     """Simulated time at most `speed` times the wall clock: ticks run back to back until they
     are `PACE_SLEEP_S` ahead of the wall clock, then the loop sleeps. Not a real-time clock
     (a tick's lateness is not measured): a simulated trial watched live at 10x, or one whose
     wall length is known without burning a core.
 
-    `interrupt` ends a sleep at once, once, as for `RealtimeClock`.
+    `interrupt` ends a sleep at once, once (`_HaltableSleep`).
     """
 
     def __init__(
@@ -102,8 +120,7 @@ class PacedClock:
         self.period_s = period_s
         self._wall_period_s = period_s / speed
         self._next_s = 0.0
-        self._interrupt = interrupt
-        self._interrupted = False
+        self._sleep = _HaltableSleep(interrupt)
 
     def start(self) -> None:
         """Mark tick zero as now."""
@@ -114,11 +131,7 @@ class PacedClock:
         ahead = self._next_s - time.perf_counter()
         self._next_s += self._wall_period_s
         if ahead > PACE_SLEEP_S:
-            interrupt = self._interrupt
-            if interrupt is None or self._interrupted:
-                time.sleep(ahead)
-            elif interrupt.wait(ahead):
-                self._interrupted = True
+            self._sleep(ahead)
         elif ahead < -PACE_RESYNC_S:
             self._next_s = time.perf_counter() + self._wall_period_s
         return 0.0
@@ -128,9 +141,8 @@ class RealtimeClock:
     """Absolute-deadline pacing (no drift): tick n is due at start + n * period.
 
     `interrupt`, an event a halt (e-stop, abort, shutdown) sets, ends the sleep part of a wait
-    at once: the loop sleeps most of each period, so it otherwise heard a halt up to a period
-    late. An interrupted wait returns 0.0 and keeps its deadline; a set event interrupts one
-    wait only (the next ones sleep as usual), so an event left set never unpaces the loop.
+    at once (`_HaltableSleep`): the loop sleeps most of each period, so it otherwise heard a
+    halt up to a period late. An interrupted wait returns 0.0 and keeps its deadline.
     """
 
     def __init__(
@@ -145,8 +157,7 @@ class RealtimeClock:
         self.period_s = period_s
         self._spin_s = spin_s
         self._next_s = 0.0
-        self._interrupt = interrupt
-        self._interrupted = False
+        self._sleep = _HaltableSleep(interrupt)
 
     def start(self) -> None:
         """Mark tick zero as now."""
@@ -156,13 +167,8 @@ class RealtimeClock:
         """Sleep, then spin for the last stretch; skip missed deadlines instead of bursting."""
         deadline = self._next_s
         remaining = deadline - time.perf_counter()
-        if remaining > self._spin_s:
-            interrupt = self._interrupt
-            if interrupt is None or self._interrupted:
-                time.sleep(remaining - self._spin_s)
-            elif interrupt.wait(remaining - self._spin_s):
-                self._interrupted = True
-                return 0.0
+        if remaining > self._spin_s and self._sleep(remaining - self._spin_s):
+            return 0.0
         now = time.perf_counter()
         while now < deadline:
             now = time.perf_counter()
